@@ -1,0 +1,39 @@
+"""`armforge evaluate`: check one arrangement against one goal and print the result as JSON."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from armforge.catalog import load_catalog
+from armforge.commands.common import add_weight_args, finite_float, print_json, read_arrangement
+from armforge.objective import Weights, evaluate
+from armforge.reach import validate_goal
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("evaluate", help="check reach of an arrangement and score it (JSON)")
+    p.add_argument("--arrangement", required=True, metavar="FILE.json", help="arrangement JSON file")
+    p.add_argument("--goal", required=True, nargs=3, type=finite_float, metavar=("X", "Y", "Z"),
+                   help="goal position in metres")
+    p.add_argument("--catalog", default=None, help="catalog name or path (default: the file's, else hebi-x)")
+    add_weight_args(p)
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    weights = Weights(joints=args.w_joints, mass=args.w_mass)
+    goal = validate_goal(args.goal)
+    catalog = load_catalog(args.catalog or _catalog_of(args.arrangement))
+    arrangement = read_arrangement(catalog, args.arrangement)
+    print_json(evaluate(arrangement, goal, weights).to_json())
+    return 0
+
+
+def _catalog_of(path: str) -> str:
+    from armforge.commands.common import read_json_file
+
+    data = read_json_file(path)
+    if isinstance(data, dict) and isinstance(data.get("catalog"), str):
+        return str(data["catalog"])
+    return "hebi-x"
