@@ -1,0 +1,43 @@
+"""`armforge bench reach|designers`: measured benchmarks (figures go to docs/BENCHMARKS.md)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from armforge.commands.common import non_negative_int, positive_int
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("bench", help="run a benchmark")
+    bench = p.add_subparsers(dest="bench", required=True, metavar="BENCHMARK")
+
+    reach = bench.add_parser("reach", help="reach checks per second: ours against a naive load-per-check loop")
+    reach.add_argument("--checks", type=positive_int, default=2000, help="checks per method (default 2000)")
+    reach.add_argument("--seed", type=non_negative_int, default=0)
+    reach.add_argument("--json", action="store_true", help="print one JSON line")
+    reach.set_defaults(run=_run_reach)
+
+    designers = bench.add_parser("designers", help="every designer on the same goals (table and JSON)")
+    designers.add_argument("--catalog", default="paper-mini")
+    designers.add_argument("--goals", type=positive_int, default=20, help="number of goals (at least 1)")
+    designers.add_argument("--seed", type=non_negative_int, default=0)
+    designers.add_argument("--budget", type=positive_int, default=2000,
+                           help="evaluations for the GA and random search (default 2000)")
+    designers.add_argument("--designers", default=None,
+                           help="comma-separated subset (default: all available)")
+    designers.add_argument("--json", action="store_true", help="end with one JSON line of rows")
+    designers.add_argument("--no-write", action="store_true", help="do not update docs/BENCHMARKS.md")
+    designers.set_defaults(run=_run_designers)
+
+
+def _run_reach(args: argparse.Namespace) -> int:
+    from armforge.bench import run_reach_benchmark
+
+    return run_reach_benchmark(checks=args.checks, seed=args.seed, as_json=args.json)
+
+
+def _run_designers(args: argparse.Namespace) -> int:
+    from armforge.harness import run_from_cli
+
+    return run_from_cli(args)
