@@ -1,0 +1,216 @@
+"""ModularArm-v0: the paper's discrete design MDP (section III-B, eq. 8-9).
+
+Each step appends one catalog module. Only discrete modules (no continuous design variables) may be
+chosen, and `allowed_next` is the only source of the connection rules. Rewards:
+
+- every step: r(m) = -w_J * N_J(m) - w_M * M(m)                                   (eq. 8)
+- terminal:   -1 when the arm is full without an end-effector; reach(A', T) when an end-effector
+              is added                                                              (eq. 9)
+
+so an episode's return is the objective F(A, T) of the finished arm (or -1 - cost when it is full).
+
+Observation: the flattened (max_modules, n_modules) one-hot arrangement followed by the goal (m);
+the goal-conditioned variant gives {"observation", "achieved_goal", "desired_goal"} instead, with a
+vectorised `compute_reward` for HER. The reach check is real (PyBullet IK); one ReachChecker per
+environment, results cached per (arrangement, goal), and goals beyond `max_reach_m` are refused
+without IK (a sound bound: no pose of the arm gets further from the base).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from armforge.arrangement import Arrangement, Slot, allowed_next
+from armforge.catalog import Catalog, load_catalog
+from armforge.kinematics import end_effector_position, max_reach_m
+from armforge.objective import Weights
+from armforge.reach import DEFAULT_TOLERANCE_M, GOAL_BOUND_M, ReachChecker, ReachResult, validate_goal
+
+GOAL_LOW_M = np.array([-0.5, -0.5, 0.0])
+GOAL_HIGH_M = np.array([0.5, 0.5, 0.5])
+"""The paper's goal box (m): x, y in [-0.5, 0.5], z in [0, 0.5]."""
+
+VALIDATION_GOALS_M = tuple((v, v, v) for v in (0.1, 0.2, 0.3, 0.4, 0.5))
+"""The paper's five validation goals (m)."""
+
+
+def in_goal_box(point: Sequence[float] | np.ndarray) -> bool:
+    """True when a point (m) lies inside the paper's goal box."""
+    p = np.asarray(point, dtype=float)
+    return bool(np.all(p >= GOAL_LOW_M) and np.all(p <= GOAL_HIGH_M))
+
+
+def discrete_mask(catalog: Catalog) -> np.ndarray:
+    """Boolean mask of the modules this environment may place: those with no design variables."""
+    return np.array([not m.variables for m in catalog.modules], dtype=bool)
+
+
+def valid_actions(catalog: Catalog, indices: Sequence[int], max_modules: int) -> np.ndarray:
+    """The action mask after placing `indices`: the connection rules AND discrete modules only."""
+    return allowed_next(catalog, indices, max_modules) & discrete_mask(catalog)
+
+
+def encode(indices: Sequence[int], n_modules: int, max_modules: int) -> np.ndarray:
+    """The flattened one-hot arrangement, float32 of shape (max_modules * n_modules,)."""
+    out = np.zeros(max_modules * n_modules, dtype=np.float32)
+    for row, index in enumerate(indices[:max_modules]):
+        out[row * n_modules + index] = 1.0
+    return out
+
+
+class CachedReach:
+    """reach(A, T) with one owned ReachChecker and a per-(arrangement, goal) result cache."""
+
+    def __init__(self, checker: ReachChecker | None = None, *, tolerance_m: float = DEFAULT_TOLERANCE_M,
+                 max_entries: int = 200_000) -> None:
+        self.checker = checker if checker is not None else ReachChecker()
+        self.tolerance_m = tolerance_m
+        self.max_entries = max_entries
+        self._cache: dict[tuple[tuple[int, ...], tuple[float, float, float]], ReachResult] = {}
+        self.hits = 0
+        self.checks = 0
+        self.skipped_far = 0
+
+    def __call__(self, arrangement: Arrangement, goal: np.ndarray) -> ReachResult:
+        key = (tuple(s.index for s in arrangement.slots),
+               (round(float(goal[0]), 6), round(float(goal[1]), 6), round(float(goal[2]), 6)))
+        hit = self._cache.get(key)
+        if hit is not None:
+            self.hits += 1
+            return hit
+        distance = float(np.linalg.norm(goal))
+        if distance > max_reach_m(arrangement) + self.tolerance_m:
+            # Provably out of reach: report the zero pose honestly, without spending IK on it.
+            self.skipped_far += 1
+            tip = end_effector_position(arrangement)
+            result = ReachResult(False, float(np.linalg.norm(tip - goal)), {},
+                                 (float(tip[0]), float(tip[1]), float(tip[2])), 0, 0, self.tolerance_m)
+        else:
+            self.checks += 1
+            result = self.checker.check(arrangement, goal.tolist(), tolerance_m=self.tolerance_m)
+        if len(self._cache) >= self.max_entries:
+            self._cache.clear()
+        self._cache[key] = result
+        return result
+
+
+class ModularArmEnv(gym.Env[Any, np.int64]):
+    """The discrete modular-arm design MDP. Action = catalog module index (masked)."""
+
+    metadata = {"render_modes": []}  # noqa: RUF012 - gymnasium's convention
+
+    def __init__(self, catalog: str | Catalog = "hebi-x", *, weights: Weights | None = None,
+                 goal: Sequence[float] | None = None, max_modules: int | None = None,
+                 goal_conditioned: bool = False, reach: CachedReach | None = None,
+                 tolerance_m: float = DEFAULT_TOLERANCE_M) -> None:
+        self.catalog = load_catalog(catalog) if isinstance(catalog, str) else catalog
+        self.weights = weights or Weights()
+        self.max_modules = max_modules or self.catalog.max_modules
+        self.fixed_goal = None if goal is None else validate_goal(goal)
+        self.goal_conditioned = goal_conditioned
+        self.tolerance_m = tolerance_m
+        self.reach = reach if reach is not None else CachedReach(tolerance_m=tolerance_m)
+        self.n_modules = len(self.catalog)
+        self.action_space = spaces.Discrete(self.n_modules)
+        width = self.max_modules * self.n_modules
+        goal_space = spaces.Box(-GOAL_BOUND_M, GOAL_BOUND_M, shape=(3,), dtype=np.float32)
+        if goal_conditioned:
+            self.observation_space = spaces.Dict({
+                "observation": spaces.Box(0.0, 1.0, shape=(width,), dtype=np.float32),
+                "achieved_goal": goal_space,
+                "desired_goal": goal_space,
+            })
+        else:
+            low = np.concatenate([np.zeros(width), np.full(3, -GOAL_BOUND_M)]).astype(np.float32)
+            high = np.concatenate([np.ones(width), np.full(3, GOAL_BOUND_M)]).astype(np.float32)
+            self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.goal = np.zeros(3)
+        self.indices: list[int] = []
+        self.arrangement = Arrangement(self.catalog, ())
+        self._achieved = np.zeros(3)
+
+    # --- gymnasium API -------------------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        super().reset(seed=seed)
+        if options and options.get("goal") is not None:
+            self.goal = validate_goal(options["goal"])
+        elif self.fixed_goal is not None:
+            self.goal = self.fixed_goal.copy()
+        else:
+            self.goal = self.np_random.uniform(GOAL_LOW_M, GOAL_HIGH_M)
+        self.indices = []
+        self.arrangement = Arrangement(self.catalog, ())
+        self._achieved = np.zeros(3)
+        return self._observation(), {"action_mask": self.action_masks()}
+
+    def step(self, action: np.int64 | int) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        index = int(action)
+        mask = self.action_masks()
+        if not 0 <= index < self.n_modules or not mask[index]:
+            # A forbidden module ends the episode as a failed design (-1), like a full arm: the
+            # masked agents never choose one, but gymnasium's checker and unmasked agents may.
+            refused = {"step_penalty": 0.0, "terminal": "full", "is_success": False, "invalid_action": True,
+                       "action_mask": np.zeros(self.n_modules, dtype=bool)}
+            return self._observation(), -1.0, True, False, refused
+        module = self.catalog.modules[index]
+        self.indices.append(index)
+        self.arrangement = Arrangement(self.catalog, (*self.arrangement.slots, Slot(index)))
+        penalty = -(self.weights.joints * (1 if module.is_actuator else 0)
+                    + self.weights.mass * module.mass_for())
+        reward = penalty
+        info: dict[str, Any] = {"step_penalty": penalty, "terminal": "none"}
+        terminated = False
+        if module.is_end_effector:
+            result = self.reach(self.arrangement, self.goal)
+            self._achieved = np.asarray(result.end_effector_m, dtype=float)
+            reward += 1.0 if result.reached else 0.0
+            terminated = True
+            info.update(terminal="end_effector", is_success=result.reached,
+                        position_error_m=result.position_error_m)
+        else:
+            self._achieved = end_effector_position(self.arrangement)
+            if len(self.indices) >= self.max_modules:
+                reward -= 1.0
+                terminated = True
+                info.update(terminal="full", is_success=False)
+        info["action_mask"] = self.action_masks()
+        return self._observation(), float(reward), terminated, False, info
+
+    def action_masks(self) -> np.ndarray:
+        """Boolean (n_modules,) mask of the actions allowed now (sb3-contrib's maskable convention)."""
+        return valid_actions(self.catalog, self.indices, self.max_modules)
+
+    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray,
+                       info: Mapping[str, Any] | Sequence[Mapping[str, Any]] | np.ndarray) -> np.ndarray:
+        """Rewards (batch,) the steps would have given with `desired_goal` (m); vectorised for HER.
+
+        `info` is one info dict (applied to every row) or one per row. A single (3,) goal gives a 0-d array.
+        """
+        achieved = np.atleast_2d(np.asarray(achieved_goal, dtype=float))
+        desired = np.atleast_2d(np.asarray(desired_goal, dtype=float))
+        infos = [info] * len(achieved) if isinstance(info, Mapping) else list(info)
+        penalty = np.array([float(i["step_penalty"]) for i in infos])
+        kind = np.array([i["terminal"] for i in infos])
+        reached = np.linalg.norm(achieved - desired, axis=-1) < self.tolerance_m
+        reward = penalty + np.where(kind == "end_effector", reached.astype(float), 0.0) \
+            - np.where(kind == "full", 1.0, 0.0)
+        if np.ndim(achieved_goal) == 1:
+            return np.asarray(reward[0], dtype=np.float64)
+        return reward.astype(np.float64)
+
+    # --- helpers ---------------------------------------------------------------------------------------
+
+    def _observation(self) -> Any:
+        onehot = encode(self.indices, self.n_modules, self.max_modules)
+        goal = self.goal.astype(np.float32)
+        if self.goal_conditioned:
+            return {"observation": onehot, "achieved_goal": self._achieved.astype(np.float32),
+                    "desired_goal": goal}
+        return np.concatenate([onehot, goal])
