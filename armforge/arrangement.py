@@ -41,8 +41,8 @@ class Arrangement:
         return arrangement
 
     @classmethod
-    def from_names(cls, catalog: Catalog, items: Sequence[str | tuple[str, Sequence[float]]]) -> Arrangement:
-        """An arrangement from module names, or (name, design variables) pairs for continuous modules."""
+    def from_names(cls, catalog: Catalog, items: Sequence[Any]) -> Arrangement:
+        """An arrangement from module names, or (name, (extension_m, twist_rad)) pairs for continuous links."""
         slots = []
         for item in items:
             name, values = (item, ()) if isinstance(item, str) else (item[0], tuple(item[1]))
@@ -160,7 +160,8 @@ def _check_values(module: Module, values: tuple[float, ...], position: int) -> N
             raise ArrangementError(f"{where}: {var} = {value} is outside [{low:g}, {high:g}]")
 
 
-def allowed_next(catalog: Catalog, arrangement: Arrangement | Sequence[int], max_modules: int | None = None) -> np.ndarray:
+def allowed_next(catalog: Catalog, arrangement: Arrangement | Sequence[int],
+                 max_modules: int | None = None) -> np.ndarray:
     """A boolean mask over catalog modules: which may be appended to this arrangement.
 
     Accepts an Arrangement or a sequence of catalog indices. All False once the arm is complete or full.

@@ -14,6 +14,7 @@ import numpy as np
 
 from armforge.arrangement import Arrangement
 from armforge.catalog import LINK_OFFSET_M, Module
+from armforge.types import Floats
 
 
 def translation(x: float, y: float, z: float) -> np.ndarray:
@@ -50,7 +51,11 @@ def rot_z(angle: float) -> np.ndarray:
     return t
 
 
-def output_origin(module: Module, values: Sequence[float] = ()) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+Origin = tuple[tuple[float, float, float], tuple[float, float, float]]
+"""(xyz m, rpy rad) of a URDF origin."""
+
+
+def output_origin(module: Module, values: Sequence[float] = ()) -> Origin:
     """(xyz m, rpy rad) of a module's output frame in its input frame, before any joint rotation.
 
     Actuators: the output face at `output_offset_m` along z. Links (HEBI's right-angle X5 link):
@@ -66,7 +71,7 @@ def output_origin(module: Module, values: Sequence[float] = ()) -> tuple[tuple[f
     return module.output_xyz_m, module.output_rpy_rad
 
 
-def frames(arrangement: Arrangement, joint_angles: Sequence[float] | None = None) -> list[np.ndarray]:
+def frames(arrangement: Arrangement, joint_angles: Floats | None = None) -> list[np.ndarray]:
     """World transforms of each module's input frame, then of the tool frame (len(arrangement) + 1).
 
     joint_angles: one angle (rad) per actuator, in arrangement order; zeros when omitted.
@@ -87,7 +92,7 @@ def frames(arrangement: Arrangement, joint_angles: Sequence[float] | None = None
     return out
 
 
-def end_effector_position(arrangement: Arrangement, joint_angles: Sequence[float] | None = None) -> np.ndarray:
+def end_effector_position(arrangement: Arrangement, joint_angles: Floats | None = None) -> np.ndarray:
     """World position (3,) in m of the tool frame for the given joint angles (rad)."""
     return frames(arrangement, joint_angles)[-1][:3, 3].copy()
 

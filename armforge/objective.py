@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -12,6 +11,7 @@ import numpy as np
 from armforge.arrangement import Arrangement
 from armforge.errors import WeightsError
 from armforge.reach import DEFAULT_TOLERANCE_M, ReachChecker, ReachResult, default_checker
+from armforge.types import Floats
 from armforge.urdf import to_urdf
 
 MAX_WEIGHT = 10.0
@@ -76,7 +76,7 @@ class Evaluation:
         }
 
 
-def evaluate(arrangement: Arrangement, goal: Sequence[float], weights: Weights | None = None, *,
+def evaluate(arrangement: Arrangement, goal: Floats, weights: Weights | None = None, *,
              checker: ReachChecker | None = None, tolerance_m: float = DEFAULT_TOLERANCE_M,
              rng: np.random.Generator | None = None) -> Evaluation:
     """Check reach and score an arrangement against a goal (m)."""

@@ -18,7 +18,7 @@ import math
 import os
 import sys
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -28,6 +28,7 @@ import numpy as np
 
 from armforge.arrangement import Arrangement
 from armforge.errors import GoalError
+from armforge.types import Floats
 from armforge.urdf import END_EFFECTOR_LINK, to_urdf
 
 DEFAULT_TOLERANCE_M = 0.02
@@ -35,7 +36,7 @@ GOAL_BOUND_M = 3.0
 """Workspace bound: every goal coordinate must lie in [-3, 3] m (no 10-module arm reaches further)."""
 
 
-def validate_goal(goal: Sequence[float]) -> np.ndarray:
+def validate_goal(goal: Floats) -> np.ndarray:
     """The goal as a float (3,) array in m; raises GoalError unless it is 3 finite numbers within bounds."""
     try:
         values = [float(v) for v in goal]
@@ -119,16 +120,14 @@ class ReachChecker:
     def close(self) -> None:
         """Disconnect the PyBullet client (safe to call twice)."""
         if self._client is not None and self._pid == os.getpid():
-            try:
+            with contextlib.suppress(Exception):  # already disconnected is fine at close
                 self._client.disconnect()
-            except Exception:  # noqa: BLE001 - already gone is fine at close
-                pass
         self._client = None
         self._bodies.clear()
 
     def _p(self) -> Any:
         if self._client is None or self._pid != os.getpid():
-            with _stdout_to_stderr():
+            with stdout_to_stderr():
                 import pybullet
                 from pybullet_utils.bullet_client import BulletClient
 
@@ -166,7 +165,7 @@ class ReachChecker:
         self._bodies[key] = body
         return body
 
-    def check(self, arrangement: Arrangement, goal: Sequence[float], *, tolerance_m: float = DEFAULT_TOLERANCE_M,
+    def check(self, arrangement: Arrangement, goal: Floats, *, tolerance_m: float = DEFAULT_TOLERANCE_M,
               rng: np.random.Generator | None = None, urdf: str | None = None) -> ReachResult:
         """reach(A, T) with the best joint angles found; deterministic for a given rng seed."""
         target = validate_goal(goal)
@@ -232,7 +231,7 @@ class ReachChecker:
 
 
 @contextlib.contextmanager
-def _stdout_to_stderr() -> Iterator[None]:
+def stdout_to_stderr() -> Iterator[None]:
     """Send C-level stdout to stderr: pybullet prints banners there, and our stdout is JSON."""
     sys.stdout.flush()
     saved = os.dup(1)

@@ -1,0 +1,39 @@
+import math
+
+import pytest
+
+from armforge.arrangement import Arrangement
+from armforge.catalog import load_catalog
+from armforge.errors import WeightsError
+from armforge.objective import Weights, evaluate, objective
+
+HEBI = load_catalog("hebi-x")
+ARM = Arrangement.from_names(HEBI, ["X8-9", "X5-link-0.5", "gripper"])
+
+
+def test_objective_is_reach_minus_penalties():
+    w = Weights(joints=0.025, mass=0.1)
+    cost = 0.025 * 1 + 0.1 * (0.48 + 0.472 + 0.2)
+    assert objective(True, ARM, w) == pytest.approx(1 - cost)
+    assert objective(False, ARM, w) == pytest.approx(-cost)
+
+
+def test_evaluate_reports_consistent_figures():
+    e = evaluate(ARM, (0.0, 0.5, 0.165), Weights(joints=0.5, mass=0.0))
+    data = e.to_json()
+    assert data["reached"] is True
+    assert data["joints"] == 1 and data["mass_kg"] == pytest.approx(1.152)
+    assert data["objective"] == pytest.approx(0.5)
+    assert set(data["ik_solution"]) == {"slot0_X8-9_joint"}
+    assert data["urdf"].startswith("<?xml")
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"joints": -0.1}, "must not be negative"),
+    ({"mass": math.nan}, "finite"),
+    ({"mass": 1e6}, "absurd"),
+    ({"joints": True}, "finite number"),
+])
+def test_bad_weights(kwargs, message):
+    with pytest.raises(WeightsError, match=message):
+        Weights(**kwargs)

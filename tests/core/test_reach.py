@@ -1,0 +1,88 @@
+import math
+
+import numpy as np
+import pytest
+
+from armforge.arrangement import Arrangement
+from armforge.catalog import load_catalog
+from armforge.errors import GoalError
+from armforge.kinematics import end_effector_position
+from armforge.reach import ReachChecker, validate_goal
+
+HEBI = load_catalog("hebi-x")
+ARM = Arrangement.from_names(HEBI, ["X8-9", "X5-heavy-right-outside", "X8-9", ("X5-link", (0.3, 0.0)), "X5-9",
+                                    "X5-link-0.25", "X5-9", "gripper"])
+
+
+@pytest.fixture(scope="module")
+def checker():
+    with ReachChecker() as c:
+        yield c
+
+
+def test_goals_made_by_forward_kinematics_are_reached(checker):
+    rng = np.random.default_rng(0)
+    for i in range(30):
+        goal = end_effector_position(ARM, rng.uniform(-math.pi, math.pi, ARM.n_joints))
+        result = checker.check(ARM, goal, rng=np.random.default_rng(i))
+        assert result.reached, (goal, result)
+        assert result.position_error_m < 0.02
+        # the reported angles really put the tool there (no trusting the IK)
+        assert end_effector_position(ARM, list(result.joint_angles.values())) == pytest.approx(
+            result.end_effector_m, abs=1e-5)
+        assert np.linalg.norm(np.asarray(result.end_effector_m) - goal) == pytest.approx(result.position_error_m)
+
+
+def test_out_of_reach_goal_is_a_result_not_an_exception(checker):
+    result = checker.check(ARM, (2.5, 0.0, 0.5))
+    assert not result.reached
+    assert result.position_error_m > 1.0
+    assert result.restarts > 0 and result.ik_calls > 0
+
+
+def test_a_short_arm_cannot_reach_far(checker):
+    short = Arrangement.from_names(HEBI, ["X8-9", "X5-link-0.25", "gripper"])
+    result = checker.check(short, (0.6, 0.0, 0.1))
+    assert not result.reached and result.position_error_m > 0.2
+
+
+@pytest.mark.parametrize("goal, message", [
+    ((math.nan, 0.0, 0.0), "finite"),
+    ((math.inf, 0.0, 0.0), "finite"),
+    ((0.1, 0.2), "three numbers"),
+    ((10.0, 0.0, 0.0), "workspace bound"),
+    (("a", 0, 0), "three numbers"),
+])
+def test_bad_goals_are_refused_before_pybullet(goal, message):
+    with pytest.raises(GoalError, match=message):
+        validate_goal(goal)
+    fresh = ReachChecker()
+    with pytest.raises(GoalError):
+        fresh.check(ARM, goal)
+    assert fresh._client is None  # PyBullet never saw it
+
+
+def test_same_seed_same_answer():
+    goal = (0.2, -0.3, 0.35)
+    with ReachChecker() as a, ReachChecker() as b:
+        ra = a.check(ARM, goal, rng=np.random.default_rng(5))
+        rb = b.check(ARM, goal, rng=np.random.default_rng(5))
+    assert ra == rb
+
+
+def test_no_stale_model_when_the_arrangement_changes(checker):
+    # PyBullet caches URDF files by path; content-addressed names must give each arm its own body.
+    short = Arrangement.from_names(HEBI, ["X8-9", "X5-link-0.25", "gripper"])
+    long = Arrangement.from_names(HEBI, ["X8-9", "X5-link-0.5", "gripper"])
+    assert checker.measure(short, {"slot0_X8-9_joint": 0.0}) == pytest.approx((0.25, 0, 0.165), abs=1e-6)
+    assert checker.measure(long, {"slot0_X8-9_joint": 0.0}) == pytest.approx((0.5, 0, 0.165), abs=1e-6)
+
+
+def test_body_cache_is_bounded_by_reset_not_remove():
+    rng = np.random.default_rng(1)
+    with ReachChecker(max_bodies=4) as checker:
+        for _ in range(12):
+            arm = Arrangement.from_names(HEBI, ["X8-9", ("X5-link", (float(rng.uniform(0.1, 0.7)), 0.0)), "gripper"])
+            checker.check(arm, (0.3, 0.0, 0.1))
+        assert checker.loads == 12
+        assert len(checker._bodies) <= 4
