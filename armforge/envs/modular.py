@@ -173,7 +173,7 @@ class ModularArmEnv(gym.Env[Any, np.int64]):
             reward += 1.0 if result.reached else 0.0
             terminated = True
             info.update(terminal="end_effector", is_success=result.reached,
-                        position_error_m=result.position_error_m)
+                        position_error_m=result.position_error_m, end_effector_m=self._achieved.tolist())
         else:
             self._achieved = end_effector_position(self.arrangement)
             if len(self.indices) >= self.max_modules:
@@ -182,6 +182,11 @@ class ModularArmEnv(gym.Env[Any, np.int64]):
                 info.update(terminal="full", is_success=False)
         info["action_mask"] = self.action_masks()
         return self._observation(), float(reward), terminated, False, info
+
+    @property
+    def achieved_goal_m(self) -> np.ndarray:
+        """The tool position (3,) in m: the IK result once an end-effector ends the arm, else the zero pose."""
+        return self._achieved.copy()
 
     def action_masks(self) -> np.ndarray:
         """Boolean (n_modules,) mask of the actions allowed now (sb3-contrib's maskable convention)."""
