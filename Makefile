@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml scripts/system-deps.sh
 install: $(STAMP)
 
 run: install
-	$(PY) -m armforge.cli evaluate --arrangement examples/arrangement.json --goal 0.3 0.2 0.2
+	PY=$(PY) bash scripts/serve.sh
 
 test: install
 	$(PY) -m ruff check armforge app worker tests

@@ -1,0 +1,85 @@
+"""/designs: request a design (open), read it, its URDF and its pictures, and browse past designs."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Query, Response
+
+from app.api.deps import CeleryDep, SessionDep, SettingsDep
+from app.core.problems import PROBLEM_RESPONSES, Conflict, NotFound
+from app.schemas import NAME_PATTERN, DesignCreate, DesignPublic, DesignsPublic
+from app.services import designs as service
+
+router = APIRouter(prefix="/designs", tags=["designs"])
+
+DesignId = Annotated[int, Path(ge=1, le=2**62, description="A design id")]
+RETRY_AFTER_S = "1"
+
+
+@router.post("", status_code=202, response_model=DesignPublic,
+             responses={k: PROBLEM_RESPONSES[k] for k in (400, 413, 422, 503)})
+def create_design(design_in: DesignCreate, session: SessionDep, celery_app: CeleryDep, settings: SettingsDep,
+                  response: Response) -> DesignPublic:
+    """Queue a design for a goal; poll the Location until `status` is succeeded or failed."""
+    design = service.submit_design(session=session, celery_app=celery_app, design_in=design_in,
+                                   default_policy=settings.default_policy)
+    response.headers["Location"] = f"/designs/{design.id}"
+    response.headers["Retry-After"] = RETRY_AFTER_S
+    return service.design_public(design)
+
+
+@router.get("", response_model=DesignsPublic, responses={k: PROBLEM_RESPONSES[k] for k in (422,)})
+def list_designs(session: SessionDep, settings: SettingsDep,
+                 limit: Annotated[int, Query(ge=1, le=100)] = 20,
+                 cursor: Annotated[str | None, Query(max_length=200)] = None,
+                 reached: bool | None = None,
+                 policy: Annotated[str | None, Query(pattern=NAME_PATTERN)] = None) -> DesignsPublic:
+    """Past designs, newest first; pass `next_cursor` back as `cursor` for the next page."""
+    rows, next_cursor = service.list_designs(session=session, limit=min(limit, settings.page_limit_max),
+                                             cursor=cursor, reached=reached, policy=policy)
+    return DesignsPublic(items=[service.design_public(d) for d in rows], next_cursor=next_cursor)
+
+
+@router.get("/{design_id}", response_model=DesignPublic, responses={k: PROBLEM_RESPONSES[k] for k in (404, 422)})
+def read_design(design_id: DesignId, session: SessionDep) -> DesignPublic:
+    """One design; while queued or running, poll again after Retry-After."""
+    return service.design_public(service.get_design(session=session, design_id=design_id))
+
+
+@router.get("/{design_id}/urdf", response_class=Response,
+            responses={200: {"content": {"application/xml": {"schema": {"type": "string"}}}},
+                       **{k: PROBLEM_RESPONSES[k] for k in (404, 409, 422)}})
+def read_urdf(design_id: DesignId, session: SessionDep) -> Response:
+    """The designed arm as URDF (application/xml)."""
+    design = service.get_design(session=session, design_id=design_id)
+    if design.urdf is None:
+        raise Conflict(f"design {design_id} is {design.status}; it has no URDF yet")
+    return Response(design.urdf, media_type="application/xml",
+                    headers={"Content-Disposition": f'inline; filename="design-{design_id}.urdf"'})
+
+
+def _png(design_id: int, session: SessionDep, *, thumbnail: bool) -> Response:
+    design = service.get_design(session=session, design_id=design_id)
+    data = design.thumbnail_png if thumbnail else design.image_png
+    if design.image_status == "failed":
+        raise NotFound(f"design {design_id} has no image: {design.image_error or 'rendering failed'}")
+    if data is None:
+        raise Conflict(f"design {design_id}'s image is not ready yet (status {design.status})")
+    return Response(data, media_type="image/png", headers={"Cache-Control": "public, max-age=86400"})
+
+
+_PNG = {200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}}},
+        **{k: PROBLEM_RESPONSES[k] for k in (404, 409, 422)}}
+
+
+@router.get("/{design_id}/image.png", response_class=Response, responses=_PNG)
+def read_image(design_id: DesignId, session: SessionDep) -> Response:
+    """An 800x600 PNG of the arm posed at its IK solution, with the goal marked."""
+    return _png(design_id, session, thumbnail=False)
+
+
+@router.get("/{design_id}/thumbnail.png", response_class=Response, responses=_PNG)
+def read_thumbnail(design_id: DesignId, session: SessionDep) -> Response:
+    """A 200x150 PNG thumbnail of the arm."""
+    return _png(design_id, session, thumbnail=True)

@@ -1,0 +1,1 @@
+"""Settings, database, queue, security and error handling shared by the API and the worker."""

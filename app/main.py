@@ -1,0 +1,124 @@
+"""The FastAPI application factory: `uvicorn --factory app.main:create_app`.
+
+Settings are read when the factory runs, never at import. Start-up migrates the database to head
+and stores the bootstrap API key (if one is configured) hashed.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+from fastapi.staticfiles import StaticFiles
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from app.api.routes import designs, health, policies, training_jobs
+from app.core import migrate
+from app.core.config import Settings, get_settings
+from app.core.db import session_scope
+from app.core.problems import install_problem_handlers, problem_response
+from app.core.queue import make_celery
+from app.core.security import add_key
+from app.schemas import Problem
+
+log = logging.getLogger("armforge.api")
+
+FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend"
+
+
+class BodySizeLimit:
+    """Refuses request bodies over `max_bytes` with 413, by Content-Length or while streaming."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        length = dict(scope.get("headers") or []).get(b"content-length")
+        too_big = problem_response(413, f"request body is larger than {self.max_bytes} bytes")
+        if length is not None and (not length.isdigit() or int(length) > self.max_bytes):
+            await too_big(scope, receive, send)
+            return
+        seen = 0
+        started = False
+
+        async def limited_receive() -> Message:
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > self.max_bytes:
+                    raise _TooBig
+            return message
+
+        async def tracking_send(message: Message) -> None:
+            nonlocal started
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        try:
+            await self.app(scope, limited_receive, tracking_send)
+        except _TooBig:
+            if not started:
+                await too_big(scope, receive, send)
+
+
+class _TooBig(Exception):
+    pass
+
+
+def _openapi(app: FastAPI) -> dict[str, Any]:
+    if app.openapi_schema:
+        return app.openapi_schema
+    schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+    components = schema.setdefault("components", {}).setdefault("schemas", {})
+    problem = Problem.model_json_schema(ref_template="#/components/schemas/{model}")
+    components.setdefault("Problem", problem)
+    # FastAPI documents its own 422 as application/json HTTPValidationError; ours is problem+json.
+    for path in schema.get("paths", {}).values():
+        for operation in path.values():
+            responses = operation.get("responses", {})
+            if "422" in responses:
+                responses["422"] = {"description": "Invalid request", "content": {
+                    "application/problem+json": {"schema": {"$ref": "#/components/schemas/Problem"}}}}
+    for unused in ("HTTPValidationError", "ValidationError"):
+        components.pop(unused, None)
+    app.openapi_schema = schema
+    return schema
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The API with its routes, problem handlers, body cap, and `frontend/` at / when present."""
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
+        if settings.migrate_on_start:
+            migrate.upgrade(settings)
+        if settings.api_key:
+            with session_scope(settings) as session:
+                add_key(session=session, name="bootstrap", key=settings.api_key)
+        yield
+
+    app = FastAPI(title="armforge", version="0.1.0", lifespan=lifespan,
+                  description="Designs modular robot arms that provably reach a goal. Errors are RFC 9457 "
+                              "application/problem+json. Submitting training jobs and moving aliases need "
+                              "an API key (Authorization: Bearer or X-API-Key).")
+    app.state.settings = settings
+    app.state.celery = make_celery(settings)
+    install_problem_handlers(app)
+    for router in (designs.router, training_jobs.router, policies.router, health.router):
+        app.include_router(router)
+    app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    if FRONTEND_DIR.is_dir():
+        app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True), name="frontend")
+    return app

@@ -1,0 +1,280 @@
+"""API schemas (pydantic), separate from the ORM models: `XCreate` in, `XPublic` out, `XsPublic` pages.
+
+Every request schema forbids extra fields and uses strict types, so a string where a number belongs
+or a misspelt field is a 422 that names the field, never a silent coercion.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+import re
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictInt, field_validator
+
+from armforge.objective import MAX_WEIGHT
+from armforge.reach import GOAL_BOUND_M
+
+ALGORITHMS = ("dqn", "sac-relaxed", "hybrid")
+"""Training algorithms the worker knows (armforge.training's names)."""
+
+NAME_PATTERN = r"^[a-z0-9][a-z0-9._-]{0,63}$"
+"""Registry names and aliases: lower case letters, digits, '.', '_' and '-', at most 64 characters."""
+
+POLICY_REF_PATTERN = re.compile(
+    r"^(?P<name>[a-z0-9][a-z0-9._-]{0,63})(?:@(?P<version>[0-9]{1,9})|:(?P<alias>[a-z0-9][a-z0-9._-]{0,63}))?$")
+
+Coordinate = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-GOAL_BOUND_M, le=GOAL_BOUND_M)]
+Weight = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0.0, le=MAX_WEIGHT)]
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+DesignStatus = Literal["queued", "running", "succeeded", "failed"]
+HyperValue = StrictBool | StrictInt | Annotated[float, Field(strict=True, allow_inf_nan=False)] | str
+
+
+class StrictModel(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class Goal(StrictModel):
+    """A goal position for the tool, in m, each coordinate within the workspace bound."""
+
+    position: list[Coordinate] = Field(min_length=3, max_length=3, examples=[[0.3, 0.2, 0.2]],
+                                       description=f"x, y, z in m, each within +/-{GOAL_BOUND_M}")
+
+
+class WeightsIn(StrictModel):
+    """Objective penalty weights: w_J per actuated joint, w_M per kg."""
+
+    joints: Weight = Field(0.025, description=f"w_J, per actuated joint, 0..{MAX_WEIGHT}")
+    mass: Weight = Field(0.1, description=f"w_M, per kg of arm mass, 0..{MAX_WEIGHT}")
+
+
+class DesignCreate(StrictModel):
+    """A design request."""
+
+    goal: Goal
+    weights: WeightsIn = Field(default_factory=WeightsIn)
+    policy: str | None = Field(None, max_length=140, examples=["dqn", "dqn@1", "dqn:default"],
+                               description="'name' (its default alias, else its latest version), "
+                                           "'name@version' or 'name:alias'; omitted: the default policy")
+
+    @field_validator("policy")
+    @classmethod
+    def _policy_ref(cls, value: str | None) -> str | None:
+        if value is not None and not POLICY_REF_PATTERN.match(value):
+            raise ValueError("must be 'name', 'name@version' or 'name:alias' (lower-case name)")
+        return value
+
+
+class PolicyRef(BaseModel):
+    name: str
+    version: int
+
+
+class DesignLinks(BaseModel):
+    self: str
+    urdf: str
+    image: str
+    thumbnail: str
+
+
+class ModulePublic(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    name: str
+    group: str
+
+
+class ArrangementPublic(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    catalog: str
+    modules: list[ModulePublic]
+
+
+class DesignPublic(BaseModel):
+    """A design: its request, status and, once succeeded, the verified arm."""
+
+    id: int
+    status: DesignStatus
+    created_at: dt.datetime
+    started_at: dt.datetime | None = None
+    finished_at: dt.datetime | None = None
+    goal: Goal
+    weights: WeightsIn
+    policy_requested: str | None = None
+    policy: PolicyRef | None = Field(None, description="The registry version that designed it")
+    arrangement: ArrangementPublic | None = None
+    reached: bool | None = None
+    position_error_m: float | None = None
+    tolerance_m: float | None = None
+    joints: int | None = None
+    mass_kg: float | None = None
+    objective: float | None = None
+    ik_solution: dict[str, float] | None = Field(None, description="Joint angles by joint name (rad)")
+    end_effector_m: list[float] | None = None
+    image_status: Literal["pending", "ready", "failed"] = "pending"
+    error: str | None = Field(None, description="Why the design failed")
+    links: DesignLinks
+
+
+class DesignsPublic(BaseModel):
+    """A page of designs, newest first; pass `next_cursor` as `cursor` for the next page."""
+
+    items: list[DesignPublic]
+    next_cursor: str | None = None
+
+
+class TrainingJobCreate(StrictModel):
+    """A training job request."""
+
+    algorithm: Literal["dqn", "sac-relaxed", "hybrid"]
+    catalog: str = Field("hebi-x", max_length=100, description="A built-in catalog name")
+    episodes: int = Field(ge=1, description="Training episodes (capped by the server, see 422 detail)")
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    weights: WeightsIn = Field(default_factory=WeightsIn)
+    hyperparameters: dict[str, HyperValue] = Field(default_factory=dict, max_length=64)
+    policy_name: str | None = Field(None, pattern=NAME_PATTERN,
+                                    description="Registry name for the trained policy (default: the algorithm)")
+
+    @field_validator("hyperparameters")
+    @classmethod
+    def _short_values(cls, value: dict[str, Any]) -> dict[str, Any]:
+        for key, item in value.items():
+            if not re.match(r"^[a-z_][a-z0-9_]{0,63}$", key):
+                raise ValueError(f"hyperparameter name {key!r} is not a lower-case identifier")
+            if isinstance(item, str) and len(item) > 200:
+                raise ValueError(f"hyperparameter {key!r} is longer than 200 characters")
+            if isinstance(item, float) and not math.isfinite(item):
+                raise ValueError(f"hyperparameter {key!r} must be finite")
+        return value
+
+
+class Progress(BaseModel):
+    episode: int = 0
+    total: int = 0
+    recent_reward: float | None = None
+    validation_success: float | None = None
+
+
+class TrainingJobLinks(BaseModel):
+    self: str
+    cancel: str
+
+
+class TrainingJobPublic(BaseModel):
+    """A training job: request, status, live progress, metrics history and the version it produced."""
+
+    id: int
+    status: JobStatus
+    algorithm: str
+    catalog: str
+    episodes: int
+    seed: int
+    weights: WeightsIn
+    hyperparameters: dict[str, Any]
+    policy_name: str
+    created_at: dt.datetime
+    started_at: dt.datetime | None = None
+    finished_at: dt.datetime | None = None
+    cancel_requested: bool = False
+    attempts: int = 0
+    resumed_count: int = 0
+    progress: Progress
+    metrics: list[dict[str, Any]] = Field(default_factory=list)
+    policy: PolicyRef | None = Field(None, description="The registry version this job produced")
+    error: str | None = None
+    links: TrainingJobLinks
+
+
+class TrainingJobsPublic(BaseModel):
+    items: list[TrainingJobPublic]
+    next_cursor: str | None = None
+
+
+class PolicyVersionPublic(BaseModel):
+    """An immutable registry version."""
+
+    name: str
+    version: int
+    algorithm: str
+    catalog: str
+    sha256: str
+    metadata: dict[str, Any]
+    metrics: dict[str, Any]
+    source_job_id: int | None = None
+    source: str = ""
+    aliases: list[str] = Field(default_factory=list)
+    created_at: dt.datetime
+
+
+class AliasPublic(BaseModel):
+    alias: str
+    version: int
+    updated_at: dt.datetime
+
+
+class AliasEventPublic(BaseModel):
+    alias: str
+    from_version: int | None
+    to_version: int
+    actor: str
+    at: dt.datetime
+
+
+class PolicyPublic(BaseModel):
+    """A registered policy name with its versions, aliases and alias history."""
+
+    name: str
+    description: str
+    created_at: dt.datetime
+    latest_version: int | None
+    aliases: list[AliasPublic]
+    versions: list[PolicyVersionPublic]
+    alias_history: list[AliasEventPublic]
+
+
+class PolicySummary(BaseModel):
+    name: str
+    description: str
+    latest_version: int | None
+    aliases: dict[str, int]
+
+
+class PoliciesPublic(BaseModel):
+    items: list[PolicySummary]
+
+
+class AliasUpdate(StrictModel):
+    version: int = Field(ge=1)
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+
+
+class ReadyCheck(BaseModel):
+    ok: bool
+    detail: str
+
+
+class Readiness(BaseModel):
+    ready: bool
+    checks: dict[str, ReadyCheck]
+
+
+class ProblemError(BaseModel):
+    field: str
+    message: str
+
+
+class Problem(BaseModel):
+    """An RFC 9457 problem detail (application/problem+json)."""
+
+    type: str = "about:blank"
+    title: str
+    status: int
+    detail: str
+    instance: str | None = None
+    errors: list[ProblemError] | None = None

@@ -1,0 +1,96 @@
+"""Design rows: create (and enqueue after the commit), read, list with keyset pagination, present."""
+
+from __future__ import annotations
+
+import base64
+import binascii
+
+from celery import Celery
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.core.problems import InvalidField, NotFound, ServiceUnavailable
+from app.core.queue import DESIGN_TASK, BrokerUnavailable, enqueue
+from app.models import Design, Policy, PolicyVersion
+from app.schemas import DesignCreate, DesignLinks, DesignPublic, PolicyRef
+from app.services.registry import resolve_policy
+
+RESULT_FIELDS = ("arrangement", "reached", "position_error_m", "tolerance_m", "joints", "mass_kg",
+                 "objective", "ik_solution", "end_effector_m")
+
+
+def submit_design(*, session: Session, celery_app: Celery, design_in: DesignCreate,
+                  default_policy: str | None) -> Design:
+    """Store a queued design, commit, then publish its task; on a broker failure remove the row (503)."""
+    version = resolve_policy(session=session, ref=design_in.policy, default_policy=default_policy)
+    design = Design(goal_m=list(design_in.goal.position), weights=design_in.weights.model_dump(),
+                    policy_requested=design_in.policy, policy_version_id=version.id if version else None)
+    session.add(design)
+    session.commit()
+    try:
+        enqueue(celery_app, DESIGN_TASK, design.id)
+    except BrokerUnavailable as exc:
+        session.delete(design)
+        session.commit()
+        raise ServiceUnavailable(f"the job queue is unavailable; nothing was stored ({exc})") from exc
+    return design
+
+
+def get_design(*, session: Session, design_id: int) -> Design:
+    design = session.get(Design, design_id)
+    if design is None:
+        raise NotFound(f"no design with id {design_id}")
+    return design
+
+
+def encode_cursor(last_id: int) -> str:
+    return base64.urlsafe_b64encode(f"id:{last_id}".encode()).decode().rstrip("=")
+
+
+def decode_cursor(cursor: str) -> int:
+    """The id a cursor stands for; InvalidField('cursor') when it is not one this API issued."""
+    try:
+        text = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
+        kind, _, value = text.partition(":")
+        if kind != "id" or not value.isdigit():
+            raise ValueError(text)
+        return int(value)
+    except (ValueError, binascii.Error, UnicodeDecodeError):
+        raise InvalidField("cursor", "not a cursor this API issued (use next_cursor from a page)") from None
+
+
+def list_designs(*, session: Session, limit: int, cursor: str | None, reached: bool | None,
+                 policy: str | None) -> tuple[list[Design], str | None]:
+    """Designs newest first (by id, keyset), optionally filtered; and the cursor of the next page."""
+    query = select(Design).order_by(Design.id.desc()).limit(limit + 1)
+    if cursor is not None:
+        query = query.where(Design.id < decode_cursor(cursor))
+    if reached is not None:
+        query = query.where(Design.reached.is_(reached))
+    if policy is not None:
+        query = query.join(PolicyVersion, Design.policy_version_id == PolicyVersion.id).join(
+            Policy, PolicyVersion.policy_id == Policy.id).where(Policy.name == policy)
+    rows = list(session.scalars(query).unique())
+    next_cursor = encode_cursor(rows[limit - 1].id) if len(rows) > limit else None
+    return rows[:limit], next_cursor
+
+
+def design_public(design: Design) -> DesignPublic:
+    """The API view of a design row."""
+    base = f"/designs/{design.id}"
+    policy = None
+    if design.policy_version is not None:
+        policy = PolicyRef(name=design.policy_version.policy.name, version=design.policy_version.version)
+    fields = {}
+    if design.status == "succeeded" and design.result:
+        fields = {k: design.result.get(k) for k in RESULT_FIELDS}
+    return DesignPublic.model_validate({
+        "id": design.id, "status": design.status, "created_at": design.created_at,
+        "started_at": design.started_at, "finished_at": design.finished_at,
+        "goal": {"position": design.goal_m}, "weights": design.weights,
+        "policy_requested": design.policy_requested, "policy": policy, "image_status": design.image_status,
+        "error": design.error if design.status == "failed" else None,
+        "links": DesignLinks(self=base, urdf=f"{base}/urdf", image=f"{base}/image.png",
+                             thumbnail=f"{base}/thumbnail.png"),
+        **fields,
+    })

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Starts armforge on this machine (`make run`): migrations, the shipped policies, one Celery worker
+# and uvicorn on http://127.0.0.1:8000. Embedded by default (SQLite + a filesystem broker in var/);
+# with DATABASE_URL and REDIS_URL set, the same command uses PostgreSQL and Redis.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
+export DATA_DIR=${DATA_DIR:-var}
+mkdir -p "$DATA_DIR"
+if [ -z "${API_KEY:-}" ]; then
+  if [ ! -s "$DATA_DIR/api-key" ]; then
+    (umask 077; "$PY" -c 'from app.core.security import new_key; print(new_key())' > "$DATA_DIR/api-key")
+  fi
+  API_KEY=$(cat "$DATA_DIR/api-key")
+  export API_KEY
+fi
+"$PY" -m app.cli migrate
+"$PY" -m worker.register_defaults
+"$PY" -m celery -A worker.celery_app worker -Q designs,training --concurrency "${WORKER_CONCURRENCY:-2}" \
+  --loglevel "${LOG_LEVEL:-INFO}" -n "armforge@%h" &
+worker=$!
+trap 'kill -TERM "$worker" 2>/dev/null; wait "$worker" 2>/dev/null' EXIT
+trap 'exit 0' INT TERM
+echo "armforge: http://${HOST:-127.0.0.1}:${PORT:-8000}/ (API docs at /docs); API key in $DATA_DIR/api-key"
+"$PY" -m uvicorn --factory app.main:create_app --host "${HOST:-127.0.0.1}" --port "${PORT:-8000}" \
+  --log-level "$(echo "${LOG_LEVEL:-INFO}" | tr '[:upper:]' '[:lower:]')"

@@ -1,0 +1,110 @@
+"""The job lease: claim a row with compare-and-set, keep it with heartbeats, write results fenced by it.
+
+A delivery may arrive twice (late acks, a reconciler re-send, a Redis visibility timeout). Only the
+delivery whose UPDATE moves the row from `queued` (or from `running` with a stale heartbeat) to
+`running` under its own `lease_owner` does the work; every later write checks that owner.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+import os
+import socket
+import threading
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from sqlalchemy import or_, update
+
+from app.core.config import Settings
+from app.core.db import session_scope
+from app.models import Design, TrainingJob, utcnow
+
+log = logging.getLogger("armforge.worker")
+
+JobModel = type[Design] | type[TrainingJob]
+
+
+def new_owner() -> str:
+    """A lease owner unique to this delivery: host, pid and a random suffix."""
+    return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+
+
+def claim(settings: Settings, model: JobModel, job_id: int, owner: str) -> bool:
+    """True when this delivery now holds the job's lease (queued, or running with a stale heartbeat)."""
+    now = utcnow()
+    stale_before = now - dt.timedelta(seconds=settings.stale_after_s)
+    with session_scope(settings) as session:
+        claimed = session.execute(
+            update(model)
+            .where(model.id == job_id, model.attempts < settings.max_attempts,
+                   or_(model.status == "queued",
+                       (model.status == "running") & (model.heartbeat_at < stale_before)))
+            .values(status="running", lease_owner=owner, heartbeat_at=now, attempts=model.attempts + 1,
+                    started_at=now)
+        ).rowcount
+        if claimed:
+            return True
+        # Out of attempts: end the job rather than leave it queued forever.
+        session.execute(
+            update(model)
+            .where(model.id == job_id, model.attempts >= settings.max_attempts,
+                   or_(model.status == "queued",
+                       (model.status == "running") & (model.heartbeat_at < stale_before)))
+            .values(status="failed", finished_at=now, lease_owner=None,
+                    error=f"gave up after {settings.max_attempts} attempts (the worker was lost each time)")
+        )
+    return False
+
+
+def fenced_update(settings: Settings, model: JobModel, job_id: int, owner: str, **values: Any) -> bool:
+    """Write `values` only while `owner` still holds the lease; False when the lease was lost."""
+    with session_scope(settings) as session:
+        return bool(session.execute(
+            update(model).where(model.id == job_id, model.lease_owner == owner, model.status == "running")
+            .values(**values)).rowcount)
+
+
+def finish(settings: Settings, model: JobModel, job_id: int, owner: str, status: str, **values: Any) -> bool:
+    """Move a leased job to a final status (fenced), releasing the lease."""
+    return fenced_update(settings, model, job_id, owner, status=status, finished_at=utcnow(), lease_owner=None,
+                         **values)
+
+
+class Heartbeat:
+    """A thread refreshing the lease every `interval_s`; `lost` is set once the lease is gone."""
+
+    def __init__(self, settings: Settings, model: JobModel, job_id: int, owner: str) -> None:
+        self.settings, self.model, self.job_id, self.owner = settings, model, job_id, owner
+        self.lost = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"heartbeat-{job_id}", daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.settings.heartbeat_interval_s):
+            try:
+                if not fenced_update(self.settings, self.model, self.job_id, self.owner, heartbeat_at=utcnow()):
+                    self.lost.set()
+                    return
+            except Exception:  # a transient database error: try again next beat
+                log.warning("heartbeat for %s %s failed", self.model.__tablename__, self.job_id, exc_info=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+
+@contextmanager
+def heartbeat(settings: Settings, model: JobModel, job_id: int, owner: str) -> Iterator[Heartbeat]:
+    beat = Heartbeat(settings, model, job_id, owner)
+    beat.start()
+    try:
+        yield beat
+    finally:
+        beat.stop()

@@ -1,0 +1,83 @@
+"""The reconciler: the job tables are authoritative, so anything the broker lost is sent again.
+
+- running with a heartbeat older than `stale_after_s`: the worker died; back to queued and re-sent
+  (training resumes from its checkpoint), or failed once out of attempts; a stale job whose cancel
+  was requested ends cancelled.
+- queued and untouched for `requeue_after_s`: its message may be lost (Redis-less transports drop
+  a received-but-unacknowledged message when the consumer dies); re-sent. A duplicate is harmless:
+  only one delivery wins the lease.
+Every change is a compare-and-set, so several workers may each run a reconciler.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+import threading
+
+from celery import Celery
+from sqlalchemy import select, update
+
+from app.core.config import Settings
+from app.core.db import session_scope
+from app.core.queue import DESIGN_TASK, TRAIN_TASK, BrokerUnavailable, enqueue
+from app.models import Design, TrainingJob, utcnow
+from worker.lease import JobModel
+
+log = logging.getLogger("armforge.reconciler")
+
+TASKS: list[tuple[JobModel, str]] = [(Design, DESIGN_TASK), (TrainingJob, TRAIN_TASK)]
+
+
+def reconcile_once(settings: Settings, celery_app: Celery) -> dict[str, int]:
+    """One pass over both job tables; returns counts of re-queued, re-sent, failed and cancelled jobs."""
+    counts = {"requeued": 0, "resent": 0, "failed": 0, "cancelled": 0}
+    now = utcnow()
+    stale_before = now - dt.timedelta(seconds=settings.stale_after_s)
+    resend_before = now - dt.timedelta(seconds=settings.requeue_after_s)
+    for model, task in TASKS:
+        to_send: list[int] = []
+        with session_scope(settings) as session:
+            stale = list(session.scalars(select(model.id).where(
+                model.status == "running", model.heartbeat_at < stale_before).limit(500)))
+            for job_id in stale:
+                base = update(model).where(model.id == job_id, model.status == "running",
+                                           model.heartbeat_at < stale_before)
+                if model is TrainingJob and session.execute(
+                        base.where(TrainingJob.cancel_requested.is_(True)).values(
+                            status="cancelled", finished_at=now, lease_owner=None,
+                            error="cancelled (its worker stopped before acknowledging)")).rowcount:
+                    counts["cancelled"] += 1
+                elif session.execute(base.where(model.attempts >= settings.max_attempts).values(
+                        status="failed", finished_at=now, lease_owner=None,
+                        error=f"the worker was lost {settings.max_attempts} times; giving up")).rowcount:
+                    counts["failed"] += 1
+                elif session.execute(base.values(status="queued", lease_owner=None, enqueued_at=now)).rowcount:
+                    counts["requeued"] += 1
+                    to_send.append(job_id)
+            waiting = list(session.scalars(select(model.id).where(
+                model.status == "queued", model.enqueued_at < resend_before).limit(500)))
+            for job_id in waiting:
+                if session.execute(update(model).where(model.id == job_id, model.status == "queued",
+                                                       model.enqueued_at < resend_before)
+                                   .values(enqueued_at=now)).rowcount:
+                    counts["resent"] += 1
+                    to_send.append(job_id)
+        for job_id in to_send:
+            try:
+                enqueue(celery_app, task, job_id)
+            except BrokerUnavailable as exc:  # next pass tries again (enqueued_at ages)
+                log.warning("reconciler could not re-send %s %s: %s", task, job_id, exc)
+    if any(counts.values()):
+        log.info("reconciler: %s", counts)
+    return counts
+
+
+def run_forever(settings: Settings, celery_app: Celery, stop: threading.Event) -> None:
+    """Reconcile every `reconcile_interval_s` until `stop` is set (a worker's background thread)."""
+    while not stop.is_set():
+        try:
+            reconcile_once(settings, celery_app)
+        except Exception:
+            log.warning("reconciler pass failed", exc_info=True)
+        stop.wait(settings.reconcile_interval_s)

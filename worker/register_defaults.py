@@ -1,0 +1,70 @@
+"""Register the shipped policies (armforge/policies/*.pt) on first start: `python -m worker.register_defaults`.
+
+Each file becomes version 1 of a registry name equal to its file stem, with alias `default`. A
+file whose bytes are already registered under that name is skipped, so running this on every start
+is safe. It loads each artifact with armforge.training.load_policy (which verifies it), so it runs
+as its own process, never inside the API.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from importlib import resources
+from pathlib import Path
+
+from sqlalchemy import select
+
+from app.core.config import Settings, get_settings
+from app.core.db import session_scope
+from app.models import Policy, PolicyVersion
+from app.services.registry import DEFAULT_ALIAS, put_artifact, register_version, set_alias
+
+log = logging.getLogger("armforge.worker")
+
+
+def shipped_policies() -> list[Path]:
+    folder = Path(str(resources.files("armforge"))) / "policies"
+    return sorted(folder.glob("*.pt")) if folder.is_dir() else []
+
+
+def register_defaults(settings: Settings, paths: list[Path] | None = None) -> list[str]:
+    """Register each policy file not yet in the registry; returns 'name@version' for each new one."""
+    from armforge.training import load_policy
+
+    added: list[str] = []
+    for path in shipped_policies() if paths is None else paths:
+        artifact = load_policy(path)
+        data = path.read_bytes()
+        name = path.stem.lower().replace(" ", "-")
+        with session_scope(settings) as session:
+            policy = session.scalar(select(Policy).where(Policy.name == name))
+            digest = put_artifact(session=session, data=data)
+            if policy is not None and any(v.sha256 == digest for v in policy.versions):
+                continue
+            meta = artifact.metadata
+            version = register_version(session=session, name=name, data=data, algorithm=str(meta["algorithm"]),
+                                       catalog=str(meta["catalog"]), metadata=meta,
+                                       metrics=dict(meta.get("metrics") or {}), source=f"shipped: {path.name}",
+                                       description=f"Shipped {meta['algorithm']} policy ({path.name})")
+            policy = session.get(Policy, version.policy_id)
+            assert policy is not None
+            if not any(a.alias == DEFAULT_ALIAS for a in policy.aliases):
+                set_alias(session=session, name=name, alias=DEFAULT_ALIAS, version=version.version,
+                          actor="register_defaults")
+            added.append(f"{name}@{version.version}")
+    return added
+
+
+def main() -> int:
+    settings = get_settings()
+    added = register_defaults(settings)
+    with session_scope(settings) as session:
+        total = session.scalar(select(PolicyVersion.id).limit(1)) is not None
+    print(f"registered {', '.join(added) if added else 'nothing new'}"
+          f"{'' if total else ' (no shipped policies found in armforge/policies/)'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

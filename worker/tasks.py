@@ -1,0 +1,239 @@
+"""Celery tasks: each takes a row id, claims the row's lease, calls armforge, stores the result.
+
+armforge (and with it torch, pybullet, mujoco) is imported inside the task bodies and in `warm_up`,
+which runs in each pool child, never in the worker's parent process.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from celery import Task
+
+from app.core.config import Settings, get_settings
+from app.core.db import session_scope
+from app.core.queue import DESIGN_TASK, TRAIN_TASK
+from app.models import Design, PolicyVersion, TrainingJob, utcnow
+from app.services.registry import ArtifactCorrupt, artifact_path, register_version
+from worker.celery_app import celery_app
+from worker.lease import claim, fenced_update, finish, heartbeat, new_owner
+
+log = logging.getLogger("armforge.worker")
+
+MAX_METRICS_POINTS = 500
+"""Metrics history kept on a job row; older points are thinned (every other one dropped)."""
+PROGRESS_WRITE_INTERVAL_S = 0.5
+
+
+def warm_up() -> None:
+    """Import the designer and its engines in this pool child so the first task is not a cold start."""
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+        for module in ("armforge.design", "armforge.render"):
+            importlib.import_module(module)
+    except Exception:  # the task will report the real error
+        log.warning("warm-up import failed", exc_info=True)
+
+
+def _reason(exc: BaseException) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    return text.splitlines()[0][:500]
+
+
+# --- designs ---------------------------------------------------------------------------------------
+
+@celery_app.task(name=DESIGN_TASK, bind=True, acks_late=True, reject_on_worker_lost=True, ignore_result=True)
+def design_task(self: Task, design_id: int) -> str:
+    """Design, verify and render one queued design row; returns what happened (for logs)."""
+    return run_design(get_settings(), design_id)
+
+
+def run_design(settings: Settings, design_id: int) -> str:
+    owner = new_owner()
+    if not claim(settings, Design, design_id, owner):
+        return "skipped (not queued, or another delivery holds it)"
+    with session_scope(settings) as session:
+        row = session.get(Design, design_id)
+        assert row is not None  # claimed just now
+        goal, weights = list(row.goal_m), dict(row.weights)
+        policy_path: Path | None = None
+        version_label: dict[str, Any] | None = None
+        if row.policy_version_id is not None:
+            version = session.get(PolicyVersion, row.policy_version_id)
+            assert version is not None  # a foreign key
+            version_label = {"name": version.policy.name, "version": version.version}
+            try:
+                policy_path = artifact_path(session=session, sha256=version.sha256,
+                                            cache_dir=settings.artifact_cache_dir)
+            except ArtifactCorrupt as exc:
+                finish(settings, Design, design_id, owner, "failed", error=f"policy artifact refused: {exc}")
+                return "failed"
+    from armforge.errors import ArmforgeError
+    from armforge.objective import Weights
+
+    with heartbeat(settings, Design, design_id, owner):
+        try:
+            from armforge.design import design
+
+            result = design(goal, Weights(**weights), policy=policy_path).to_json()
+        except ArmforgeError as exc:
+            finish(settings, Design, design_id, owner, "failed", error=_reason(exc))
+            return "failed"
+        except Exception as exc:
+            log.exception("design %s failed unexpectedly", design_id)
+            finish(settings, Design, design_id, owner, "failed", error=f"internal error: {_reason(exc)}")
+            return "failed"
+        urdf = result.pop("urdf")
+        result["policy_used"] = version_label or result.get("policy")
+        if not finish(settings, Design, design_id, owner, "succeeded", result=result,
+                      reached=bool(result["reached"]), urdf=urdf):
+            return "lease lost"
+        render_design_image(settings, design_id, urdf=urdf, angles=result["ik_solution"], goal=goal)
+    return "succeeded"
+
+
+def render_design_image(settings: Settings, design_id: int, *, urdf: str, angles: dict[str, float],
+                        goal: list[float]) -> None:
+    """Draw the design's PNG and thumbnail and store them (image_status ready, or failed with the reason)."""
+    from armforge.render import render_images
+
+    try:
+        rendering = render_images(urdf, angles, goal)
+        values: dict[str, Any] = {"image_status": "ready", "image_png": rendering.png,
+                                  "thumbnail_png": rendering.thumbnail_png}
+    except Exception as exc:
+        log.warning("rendering design %s failed", design_id, exc_info=True)
+        values = {"image_status": "failed", "image_error": _reason(exc)}
+    from sqlalchemy import update
+
+    with session_scope(settings) as session:
+        session.execute(update(Design).where(Design.id == design_id).values(**values))
+
+
+# --- training --------------------------------------------------------------------------------------
+
+class TrainingReporter:
+    """The training callback: writes progress and metrics (throttled), polls the cancel flag.
+
+    Returns False (stop cleanly) when cancellation was requested or the lease was lost.
+    """
+
+    def __init__(self, settings: Settings, job_id: int, owner: str, lost: Any, metrics: list[Any]) -> None:
+        self.settings, self.job_id, self.owner, self.lost = settings, job_id, owner, lost
+        self.metrics = metrics
+        self.cancelled = False
+        self._last_write = 0.0
+        self._last_poll = 0.0
+        self._last_validation: float | None = None
+
+    def __call__(self, progress: Any) -> bool:
+        now = time.monotonic()
+        final = progress.episode >= progress.total_episodes
+        validation = progress.validation_success
+        new_validation = validation is not None and validation != self._last_validation
+        if final or new_validation or now - self._last_write >= PROGRESS_WRITE_INTERVAL_S:
+            self._write(progress)
+            self._last_write = now
+        if now - self._last_poll >= self.settings.cancel_poll_interval_s:
+            self._last_poll = now
+            with session_scope(self.settings) as session:
+                row = session.get(TrainingJob, self.job_id)
+                self.cancelled = bool(row is not None and row.cancel_requested)
+        return not (self.cancelled or self.lost.is_set())
+
+    def _write(self, progress: Any) -> None:
+        point = {"episode": progress.episode, "mean_reward": _finite(progress.mean_reward),
+                 "success_rate": _finite(progress.success_rate),
+                 "validation_success": _finite(progress.validation_success),
+                 "episodes_per_s": _finite(progress.episodes_per_s)}
+        self._last_validation = progress.validation_success
+        self.metrics.append(point)
+        if len(self.metrics) > MAX_METRICS_POINTS:
+            self.metrics[:] = self.metrics[:-1:2] + self.metrics[-1:]
+        state = {"episode": progress.episode, "total": progress.total_episodes,
+                 "recent_reward": point["mean_reward"], "validation_success": point["validation_success"],
+                 "success_rate": point["success_rate"], "episodes_per_s": point["episodes_per_s"]}
+        if not fenced_update(self.settings, TrainingJob, self.job_id, self.owner, progress=state,
+                             metrics=list(self.metrics), heartbeat_at=utcnow()):
+            self.lost.set()
+
+
+def _finite(value: float | None) -> float | None:
+    return None if value is None or not math.isfinite(value) else float(value)
+
+
+@celery_app.task(name=TRAIN_TASK, bind=True, acks_late=True, reject_on_worker_lost=True, ignore_result=True)
+def train_task(self: Task, job_id: int) -> str:
+    """Run (or resume from its checkpoint) one training job; register the policy it produces."""
+    return run_training(get_settings(), job_id)
+
+
+def run_training(settings: Settings, job_id: int) -> str:
+    owner = new_owner()
+    if not claim(settings, TrainingJob, job_id, owner):
+        return "skipped (not queued, or another delivery holds it)"
+    with session_scope(settings) as session:
+        job = session.get(TrainingJob, job_id)
+        assert job is not None
+        request = {"algorithm": job.algorithm, "catalog": job.catalog, "episodes": job.episodes,
+                   "seed": job.seed, "weights": dict(job.weights), "hyperparameters": dict(job.hyperparameters)}
+        policy_name, metrics = job.policy_name, list(job.metrics or [])
+    out_dir = settings.training_dir / f"job-{job_id}"
+    from armforge.training import CHECKPOINT_NAME
+
+    resume = (out_dir / CHECKPOINT_NAME).is_file()
+    if resume:
+        with session_scope(settings) as session:
+            job = session.get(TrainingJob, job_id)
+            assert job is not None
+            job.resumed_count += 1
+    from armforge.errors import ArmforgeError
+    from armforge.objective import Weights
+    from armforge.training import load_policy, train
+
+    with heartbeat(settings, TrainingJob, job_id, owner) as beat:
+        reporter = TrainingReporter(settings, job_id, owner, beat.lost, metrics)
+        try:
+            result = train(request["algorithm"], catalog=request["catalog"], episodes=request["episodes"],
+                           seed=request["seed"], weights=Weights(**request["weights"]),
+                           hyperparameters=request["hyperparameters"], out_dir=out_dir, callback=reporter,
+                           resume=resume, command=f"POST /training-jobs (job {job_id})")
+        except ArmforgeError as exc:
+            finish(settings, TrainingJob, job_id, owner, "failed", error=_reason(exc))
+            return "failed"
+        except Exception as exc:
+            log.exception("training job %s failed unexpectedly", job_id)
+            finish(settings, TrainingJob, job_id, owner, "failed", error=f"internal error: {_reason(exc)}")
+            return "failed"
+        if beat.lost.is_set():
+            return "lease lost"
+        if result.stopped:
+            finish(settings, TrainingJob, job_id, owner, "cancelled", error="cancelled on request",
+                   metrics=list(reporter.metrics))
+            return "cancelled"
+        try:
+            artifact = load_policy(result.policy_path)
+        except ArmforgeError as exc:
+            finish(settings, TrainingJob, job_id, owner, "failed", error=f"trained policy refused: {_reason(exc)}")
+            return "failed"
+        data = Path(result.policy_path).read_bytes()
+        with session_scope(settings) as session:
+            job = session.get(TrainingJob, job_id)
+            assert job is not None
+            if job.lease_owner != owner or job.status != "running":
+                return "lease lost"
+            version = register_version(session=session, name=policy_name, data=data,
+                                       algorithm=request["algorithm"], catalog=request["catalog"],
+                                       metadata=artifact.metadata, metrics=dict(result.summary),
+                                       source_job_id=job_id, source=f"training job {job_id}")
+            job.policy_version_id = version.id
+            job.status, job.finished_at, job.lease_owner = "succeeded", utcnow(), None
+            job.metrics = list(reporter.metrics)
+    return "succeeded"
