@@ -1,0 +1,47 @@
+"""`armforge design`: a trained policy proposes an arm for each goal; the reach check verifies it."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from armforge.commands.common import add_weight_args, finite_float, print_json, read_json_file
+from armforge.design import design
+from armforge.errors import GoalError
+from armforge.objective import Weights
+from armforge.reach import validate_goal
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("design", help="design an arm for a goal with a trained policy (JSON)")
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--goal", nargs=3, type=finite_float, metavar=("X", "Y", "Z"), help="goal in metres")
+    where.add_argument("--goals", metavar="FILE.json", help="JSON list of [x, y, z] goals; one JSON line each")
+    p.add_argument("--policy", default=None, metavar="PATH|NAME", help="policy file or shipped name "
+                   "(default: the shipped policy for the catalog)")
+    p.add_argument("--catalog", default=None, help="catalog the policy must be trained for (name or path)")
+    add_weight_args(p)
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    weights = Weights(joints=args.w_joints, mass=args.w_mass)
+    goals = [validate_goal(args.goal)] if args.goal is not None else _read_goals(args.goals)
+    for goal in goals:
+        print_json(design(goal.tolist(), weights, policy=args.policy, catalog=args.catalog).to_json())
+    return 0
+
+
+def _read_goals(path: str) -> list[Any]:
+    data = read_json_file(path)
+    if not isinstance(data, list) or not data:
+        raise GoalError(f"{path}: must be a non-empty JSON list of [x, y, z] goals")
+    goals = []
+    for i, item in enumerate(data):
+        if not isinstance(item, list) or any(isinstance(v, bool) or not isinstance(v, int | float) for v in item):
+            raise GoalError(f"{path}: goal {i + 1} must be a list of three numbers [x, y, z]")
+        try:
+            goals.append(validate_goal(item))
+        except GoalError as exc:
+            raise GoalError(f"{path}: goal {i + 1}: {exc}") from None
+    return goals
