@@ -1,0 +1,433 @@
+"""Exact best-first search: the cheapest arrangement that reaches a goal, with its proof.
+
+Because F = reach - cost with reach in {0, 1}, the best arrangement for a goal is the cheapest one
+that reaches it, provided that its cost is below 1 + c_min (c_min: the cheapest complete arrangement,
+which scores -c_min when it misses). Cost is a sum over modules (w_J per actuator + w_M * mass), so a
+uniform-cost search over prefixes pops complete arrangements in non-decreasing cost. Each is checked
+with the shared `ReachChecker` in that order; the first that reaches is optimal, and its proof is the
+count of every earlier complete arrangement that was checked (and missed) or ruled out by a sound
+geometric bound.
+
+Sound reductions (each removes only arrangements that provably cannot beat the answer):
+
+- `reach_excluded`: the tool cannot come within the tolerance of the goal for any joint angles. The
+  first joint's axis is fixed in the world, so the next joint origin (or the tool) moves on a circle
+  about it, and everything after that point is a chain of rigid segments of fixed length between joint
+  origins, whose end lies in the annulus [max(0, 2 l_max - sum l), sum l] around that point (triangle
+  inequality). With one joint this test is exact.
+- Prefix bound: the same test with every still-free slot allowed the longest module offset.
+- Dominated modules: a discrete module with the same group and output frame as a strictly cheaper one
+  (or an equally cheap one earlier in the catalog) is never needed, because the reach check depends on
+  the kinematics alone (IK ignores masses, torques and collisions).
+
+"Proof" means: relative to the reach check used (FK-verified IK with seeded restarts; it never reports
+a false reach but may miss a reachable goal), and within `max_checks` / `max_expansions` (when a limit
+stops the search first, `proven` is False and the result says so).
+
+Catalogs with a continuous link: the discrete search runs over the discrete modules (the presets), and
+`refine_continuous` then optimises (extension, twist) of every link with CMA-ES per topology, on the
+optimum's topology and the nearest cheaper misses: a strong reference, not a proof.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import cma
+import numpy as np
+
+from armforge.arrangement import Arrangement, Slot, allowed_next
+from armforge.catalog import Catalog, Module
+from armforge.errors import ConfigError
+from armforge.kinematics import frames, output_origin, pose
+from armforge.objective import Evaluation, Weights
+from armforge.reach import DEFAULT_TOLERANCE_M, ReachChecker, ReachResult, default_checker, validate_goal
+from armforge.urdf import to_urdf
+
+_EPS_M = 1e-9
+"""Slack on every bound comparison so that rounding can only keep an arrangement, never drop one."""
+
+
+# --------------------------------------------------------------------------------------------- cache
+class ReachCache:
+    """Reach results per (arrangement, goal), checked once with the shared checker.
+
+    `ik_calls` and `checks` count only real (uncached) checks, so a designer that revisits an
+    arrangement pays for it once.
+    """
+
+    def __init__(self, checker: ReachChecker | None = None, *, rng: np.random.Generator | None = None,
+                 tolerance_m: float = DEFAULT_TOLERANCE_M) -> None:
+        self.checker = checker or default_checker()
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.tolerance_m = tolerance_m
+        self._results: dict[tuple[Any, ...], ReachResult] = {}
+        self.checks = 0
+        self.hits = 0
+        self.ik_calls = 0
+
+    @staticmethod
+    def key(arrangement: Arrangement, goal: Sequence[float]) -> tuple[Any, ...]:
+        slots = tuple((s.index, tuple(round(v, 12) for v in s.values)) for s in arrangement.slots)
+        return slots, tuple(round(float(g), 12) for g in goal)
+
+    def check(self, arrangement: Arrangement, goal: Sequence[float]) -> ReachResult:
+        """The (possibly cached) reach result of `arrangement` for `goal` (m)."""
+        key = self.key(arrangement, goal)
+        cached = self._results.get(key)
+        if cached is not None:
+            self.hits += 1
+            return cached
+        result = self.checker.check(arrangement, goal, tolerance_m=self.tolerance_m, rng=self.rng)
+        self._results[key] = result
+        self.checks += 1
+        self.ik_calls += result.ik_calls
+        return result
+
+    def evaluation(self, arrangement: Arrangement, goal: Sequence[float], weights: Weights) -> Evaluation:
+        """An `Evaluation` built from the cached reach result (the URDF is regenerated, deterministic)."""
+        g = [float(v) for v in goal]
+        return Evaluation(arrangement, (g[0], g[1], g[2]), weights, self.check(arrangement, goal),
+                          to_urdf(arrangement))
+
+
+# ------------------------------------------------------------------------------------------- bounds
+def annulus_excluded(goal_rz: tuple[float, float], anchor_rz: tuple[float, float], outer_m: float,
+                     inner_m: float, tolerance_m: float) -> bool:
+    """True when no point of the anchor's circle lies within [inner - tol, outer + tol] m of the goal.
+
+    Coordinates are (distance from the first joint's axis, height along it), in m. The anchor (the
+    joint origin after the first, or the tool) sweeps a circle about that axis; the chain's end lies
+    within [inner, outer] of the anchor. Distances from the goal to the circle fill [d_min, d_max].
+    """
+    dz = goal_rz[1] - anchor_rz[1]
+    d_min = math.hypot(goal_rz[0] - anchor_rz[0], dz)
+    d_max = math.hypot(goal_rz[0] + anchor_rz[0], dz)
+    return d_min >= outer_m + tolerance_m + _EPS_M or d_max <= inner_m - tolerance_m - _EPS_M
+
+
+def _axial(first_joint: np.ndarray, point: np.ndarray) -> tuple[float, float]:
+    """(radius from, height along) the first joint's axis of a world point, in m."""
+    local = first_joint[:3, :3].T @ (point - first_joint[:3, 3])
+    return math.hypot(local[0], local[1]), float(local[2])
+
+
+def excluded_by_chain(points: Sequence[np.ndarray], first_joint: np.ndarray, goal: np.ndarray,
+                      tolerance_m: float, free_reach_m: float = 0.0) -> bool:
+    """True when no joint angles bring the chain's end within `tolerance_m` of `goal` (a proof).
+
+    points: world positions (3,) in m at zero joint angles of every joint origin after the first,
+    then of the chain's end. first_joint: the first joint's 4x4 world frame (its z is the axis).
+    free_reach_m: extra length the end may still move by (unplaced modules of a prefix).
+    """
+    lengths = [float(np.linalg.norm(b - a)) for a, b in zip(points[:-1], points[1:], strict=True)]
+    total = sum(lengths)
+    inner = max(0.0, 2.0 * max(lengths) - total - free_reach_m) if lengths else 0.0
+    return annulus_excluded(_axial(first_joint, goal), _axial(first_joint, points[0]), total + free_reach_m,
+                            inner, tolerance_m)
+
+
+def reach_excluded(arrangement: Arrangement, goal: Sequence[float],
+                   tolerance_m: float = DEFAULT_TOLERANCE_M) -> bool:
+    """True when `arrangement` provably cannot reach `goal` (m) within `tolerance_m`, for any joint angles.
+
+    Sound (never True for a reachable goal) and exact for one-joint arms; see the module docstring.
+    """
+    target = np.asarray(goal, dtype=float)
+    world = frames(arrangement)
+    joints = [world[i + 1] for i, m in enumerate(arrangement.modules) if m.is_actuator]
+    tool = world[-1][:3, 3]
+    if not joints:
+        return float(np.linalg.norm(tool - target)) >= tolerance_m + _EPS_M
+    points = [j[:3, 3] for j in joints[1:]] + [tool]
+    return excluded_by_chain(points, joints[0], target, tolerance_m)
+
+
+def module_cost(module: Module, weights: Weights, values: Sequence[float] = ()) -> float:
+    """This module's share of w_J * N_J + w_M * M (a continuous module without values: its lightest)."""
+    if module.variables and not values:
+        values = tuple(low for low, _ in module.variable_bounds)
+    return (weights.joints if module.is_actuator else 0.0) + weights.mass * module.mass_for(values)
+
+
+def dominated_modules(catalog: Catalog, weights: Weights) -> dict[int, int]:
+    """{dominated index: dominating index} among discrete modules with identical kinematics.
+
+    Two modules are kinematically identical when they share a group and an output frame (and so the
+    same joint, for actuators); the dearer one never appears in a cheapest reaching arrangement.
+    """
+    out: dict[int, int] = {}
+    for i, a in enumerate(catalog.modules):
+        if a.variables:
+            continue
+        for j, b in enumerate(catalog.modules):
+            if j == i or b.variables or b.group != a.group or output_origin(a) != output_origin(b):
+                continue
+            ca, cb = module_cost(a, weights), module_cost(b, weights)
+            if cb < ca or (cb == ca and j < i):
+                out[i] = j
+                break
+    return out
+
+
+# ------------------------------------------------------------------------------------------- search
+@dataclass(frozen=True)
+class ExactConfig:
+    """Limits and options of the exact search."""
+
+    max_checks: int = 20_000
+    """Reach checks before the search stops without a proof."""
+    max_expansions: int = 400_000
+    """Prefixes popped from the queue before the search stops without a proof."""
+    refine: bool = True
+    """Optimise continuous link variables with CMA-ES when the catalog has a continuous link."""
+    refine_topologies: int = 3
+    """Topologies refined: the discrete optimum's and the cheaper misses nearest the goal."""
+    refine_evaluations: int = 120
+    """CMA-ES objective evaluations (each one reach check) per topology."""
+
+    def __post_init__(self) -> None:
+        for name in ("max_checks", "max_expansions", "refine_evaluations"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be at least 1")
+        if self.refine_topologies < 0:
+            raise ConfigError("refine_topologies must not be negative")
+
+
+@dataclass
+class SearchResult:
+    """The best design found and how it was proven. `evaluation` is FK-verified by the reach check."""
+
+    evaluation: Evaluation
+    proven: bool
+    """True when every complete arrangement cheaper than the discrete answer was checked or excluded."""
+    discrete_objective: float
+    """F of the best discrete (preset-only) arrangement; `evaluation.objective` adds the refinement."""
+    checked: int
+    """Complete arrangements whose reach was checked before the answer (all missed)."""
+    excluded: int
+    """Complete arrangements cheaper than the answer ruled out by `reach_excluded`."""
+    prefixes_excluded: int
+    """Prefixes dropped by the prefix bound (each stands for every completion of it)."""
+    expansions: int
+    ik_calls: int
+    """IK calls spent, search and refinement together."""
+    seconds: float
+    dominated: list[str] = field(default_factory=list)
+    """Modules left out as kinematically identical to a cheaper one."""
+    refined: bool = False
+    """True when CMA-ES found a continuous design better than the discrete answer."""
+
+    @property
+    def objective(self) -> float:
+        return self.evaluation.objective
+
+    def proof(self) -> dict[str, Any]:
+        """The proof as JSON-ready counts."""
+        return {"proven": self.proven, "cheaper_checked": self.checked, "cheaper_excluded": self.excluded,
+                "prefixes_excluded": self.prefixes_excluded, "expansions": self.expansions,
+                "dominated_modules": list(self.dominated)}
+
+
+class _Node:
+    """A prefix with what the bounds need of its geometry at zero joint angles (built incrementally).
+
+    Before the first joint, `end` is the output's world frame; from the first joint on, every frame and
+    point is expressed in the first joint's frame (its z is the fixed first axis).
+    """
+
+    __slots__ = ("indices", "end", "has_joint", "goal_rz", "anchor_rz", "last_joint", "segments_sum_m",
+                 "segments_max_m")
+
+    def __init__(self, indices: tuple[int, ...], end: np.ndarray, has_joint: bool = False,
+                 goal_rz: tuple[float, float] = (0.0, 0.0), anchor_rz: tuple[float, float] | None = None,
+                 last_joint: np.ndarray | None = None, segments_sum_m: float = 0.0,
+                 segments_max_m: float = 0.0) -> None:
+        self.indices = indices
+        self.end = end
+        self.has_joint = has_joint
+        self.goal_rz = goal_rz
+        """The goal's (radius, height) about the first joint's axis, m."""
+        self.anchor_rz = anchor_rz
+        """(radius, height) of the second joint's origin about the first axis (None before it)."""
+        self.last_joint = last_joint
+        """Origin (3,) of the latest joint after the first."""
+        self.segments_sum_m = segments_sum_m
+        self.segments_max_m = segments_max_m
+        """Sum and longest of the rigid joint-to-joint segments from the second joint on."""
+
+    def excluded(self, tolerance_m: float, free_reach_m: float = 0.0) -> bool:
+        """True when no completion with at most `free_reach_m` more length can reach the goal."""
+        if not self.has_joint:
+            return False
+        if self.anchor_rz is None or self.last_joint is None:
+            anchor = (math.hypot(self.end[0, 3], self.end[1, 3]), float(self.end[2, 3]))
+            return annulus_excluded(self.goal_rz, anchor, free_reach_m, 0.0, tolerance_m)
+        tail = float(np.linalg.norm(self.end[:3, 3] - self.last_joint))
+        total, longest = self.segments_sum_m + tail, max(self.segments_max_m, tail)
+        inner = max(0.0, 2.0 * longest - total - free_reach_m)
+        return annulus_excluded(self.goal_rz, self.anchor_rz, total + free_reach_m, inner, tolerance_m)
+
+    def extend(self, index: int, module: Module, transform: np.ndarray, goal: np.ndarray) -> _Node:
+        """This prefix with one more module (`transform`: its output frame in its input frame)."""
+        end = self.end @ transform  # a revolute joint at zero angle adds no rotation
+        indices = (*self.indices, index)
+        if not module.is_actuator:
+            return _Node(indices, end, self.has_joint, self.goal_rz, self.anchor_rz, self.last_joint,
+                         self.segments_sum_m, self.segments_max_m)
+        if not self.has_joint:
+            return _Node(indices, np.eye(4), True, _axial(end, goal))
+        origin = end[:3, 3]
+        if self.anchor_rz is None or self.last_joint is None:
+            return _Node(indices, end, True, self.goal_rz, (math.hypot(origin[0], origin[1]), float(origin[2])),
+                         origin)
+        segment = float(np.linalg.norm(origin - self.last_joint))
+        return _Node(indices, end, True, self.goal_rz, self.anchor_rz, origin, self.segments_sum_m + segment,
+                     max(self.segments_max_m, segment))
+
+
+def exact_search(catalog: Catalog, goal: Sequence[float], weights: Weights | None = None, *,
+                 cache: ReachCache | None = None, config: ExactConfig | None = None,
+                 rng: np.random.Generator | None = None) -> SearchResult:
+    """The cheapest reaching arrangement of `catalog` for `goal` (m), with its proof and IK calls."""
+    start = time.perf_counter()
+    target = validate_goal(goal)
+    weights = weights or Weights()
+    config = config or ExactConfig()
+    cache = cache or ReachCache(rng=rng)
+    tolerance = cache.tolerance_m
+    ik_before = cache.ik_calls
+    dominated = dominated_modules(catalog, weights)
+    usable = np.array([not m.variables and i not in dominated for i, m in enumerate(catalog.modules)])
+    costs = [module_cost(m, weights) for m in catalog.modules]
+    transforms = [pose(*output_origin(m)) if usable[i] else np.eye(4) for i, m in enumerate(catalog.modules)]
+    reach_per_slot = max(float(np.linalg.norm(transforms[i][:3, 3])) for i in np.flatnonzero(usable))
+    actuators = [costs[i] for i in catalog.in_group("actuator") if usable[i]]
+    ends = [costs[i] for i in catalog.in_group("end_effector") if usable[i]]
+    cost_cap = 1.0 + min(actuators) + min(ends)
+
+    root = _Node((), np.eye(4))
+    queue: list[tuple[float, tuple[int, ...], _Node]] = [(0.0, (), root)]
+    checked = excluded = prefixes_excluded = expansions = 0
+    cheapest_miss: tuple[float, Arrangement] | None = None
+    misses: list[tuple[float, float, Arrangement]] = []
+    answer: Arrangement | None = None
+    proven = True
+    while queue:
+        cost, _, node = heapq.heappop(queue)
+        if cost >= cost_cap:
+            break
+        if node.indices and catalog.modules[node.indices[-1]].is_end_effector:
+            arrangement = Arrangement(catalog, tuple(Slot(i) for i in node.indices))
+            if cheapest_miss is None:
+                cheapest_miss = (cost, arrangement)
+            if node.excluded(tolerance):
+                excluded += 1
+                continue
+            if checked >= config.max_checks:
+                proven = False
+                break
+            result = cache.check(arrangement, target)
+            if result.reached:
+                answer = arrangement
+                break
+            checked += 1
+            misses.append((result.position_error_m, cost, arrangement))
+            continue
+        if expansions >= config.max_expansions:
+            proven = False
+            break
+        expansions += 1
+        free = catalog.max_modules - len(node.indices) - 1
+        for j in np.flatnonzero(allowed_next(catalog, node.indices) & usable):
+            child = node.extend(int(j), catalog.modules[j], transforms[j], target)
+            if not catalog.modules[j].is_end_effector and child.excluded(tolerance, free * reach_per_slot):
+                prefixes_excluded += 1
+                continue
+            heapq.heappush(queue, (cost + costs[j], child.indices, child))
+
+    if answer is None:
+        # Nothing below the cap reaches (or a limit stopped us): the cheapest arrangement scores best.
+        answer = cheapest_miss[1] if cheapest_miss is not None else _cheapest(catalog, costs, usable)
+    best = cache.evaluation(answer, target, weights)
+    result_obj = SearchResult(
+        evaluation=best, proven=proven, discrete_objective=best.objective, checked=checked, excluded=excluded,
+        prefixes_excluded=prefixes_excluded, expansions=expansions, ik_calls=0, seconds=0.0,
+        dominated=[catalog.modules[i].name for i in sorted(dominated)])
+    continuous = [i for i, m in enumerate(catalog.modules) if m.group == "link" and m.variables]
+    if config.refine and continuous and config.refine_topologies > 0:
+        nearest = [a for _, c, a in sorted(misses, key=lambda t: t[0]) if c < weights.cost(answer)
+                   and any(m.group == "link" for m in a.modules)]
+        topologies = [answer, *nearest][: config.refine_topologies]
+        for topology in topologies:
+            refined = refine_continuous(topology, target, weights, cache=cache, link_index=continuous[0],
+                                        evaluations=config.refine_evaluations)
+            if refined is not None and refined.objective > result_obj.evaluation.objective + 1e-12:
+                result_obj.evaluation = refined
+                result_obj.refined = True
+    result_obj.ik_calls = cache.ik_calls - ik_before
+    result_obj.seconds = time.perf_counter() - start
+    return result_obj
+
+
+def _cheapest(catalog: Catalog, costs: list[float], usable: np.ndarray) -> Arrangement:
+    act = min((i for i in catalog.in_group("actuator") if usable[i]), key=lambda i: costs[i])
+    end = min((i for i in catalog.in_group("end_effector") if usable[i]), key=lambda i: costs[i])
+    return Arrangement.make(catalog, [Slot(act), Slot(end)])
+
+
+# -------------------------------------------------------------------------------------- refinement
+def refine_continuous(topology: Arrangement, goal: Sequence[float], weights: Weights, *, cache: ReachCache,
+                      link_index: int, evaluations: int = 120, seed: int = 1) -> Evaluation | None:
+    """The best reaching design CMA-ES finds with every link of `topology` made continuous, or None.
+
+    Each link becomes catalog module `link_index` with its (extension m, twist rad) free within bounds,
+    starting from the preset's values. CMA-ES minimises cost + (0 if reached else 1 + 10 * error_m), so
+    any reaching design beats any miss. `evaluations` reach checks at most (cached repeats are free).
+    """
+    catalog = topology.catalog
+    link = catalog.modules[link_index]
+    positions = [i for i, m in enumerate(topology.modules) if m.group == "link"]
+    if not positions:
+        return None
+    bounds = np.array(link.variable_bounds * len(positions))  # (2 * n_links, 2)
+    low, span = bounds[:, 0], bounds[:, 1] - bounds[:, 0]
+    start = []
+    for i in positions:
+        m, s = topology.modules[i], topology.slots[i]
+        start.extend(s.values if m.variables else (m.extension_m, m.twist_rad))
+    x0 = np.clip((np.array(start) - low) / span, 0.0, 1.0)
+
+    def build(x: np.ndarray) -> Arrangement:
+        values = low + np.clip(x, 0.0, 1.0) * span
+        slots = list(topology.slots)
+        for k, i in enumerate(positions):
+            slots[i] = Slot(link_index, (float(values[2 * k]), float(values[2 * k + 1])))
+        return Arrangement(catalog, tuple(slots))
+
+    def loss(x: np.ndarray) -> float:
+        arrangement = build(x)
+        result = cache.check(arrangement, goal)
+        return weights.cost(arrangement) + (0.0 if result.reached else 1.0 + 10.0 * result.position_error_m)
+
+    best_x, best_loss = x0, loss(x0)
+    options = {"bounds": [0.0, 1.0], "maxfevals": max(evaluations - 1, 1), "seed": seed, "verbose": -9,
+               "popsize": 8}
+    strategy = cma.CMAEvolutionStrategy(x0.tolist(), 0.15, options)
+    while not strategy.stop():
+        xs = strategy.ask()
+        losses = [loss(np.asarray(x)) for x in xs]
+        strategy.tell(xs, losses)
+        k = int(np.argmin(losses))
+        if losses[k] < best_loss:
+            best_x, best_loss = np.asarray(xs[k]), losses[k]
+    if best_loss >= 1.0:
+        return None
+    arrangement = build(best_x)
+    arrangement.validate()
+    return cache.evaluation(arrangement, goal, weights)
