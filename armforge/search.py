@@ -49,6 +49,9 @@ from armforge.objective import Evaluation, Weights
 from armforge.reach import DEFAULT_TOLERANCE_M, ReachChecker, ReachResult, default_checker, validate_goal
 from armforge.urdf import to_urdf
 
+GoalLike = Sequence[float] | np.ndarray
+"""A goal position (3,) in m."""
+
 _EPS_M = 1e-9
 """Slack on every bound comparison so that rounding can only keep an arrangement, never drop one."""
 
@@ -72,11 +75,11 @@ class ReachCache:
         self.ik_calls = 0
 
     @staticmethod
-    def key(arrangement: Arrangement, goal: Sequence[float]) -> tuple[Any, ...]:
+    def key(arrangement: Arrangement, goal: GoalLike) -> tuple[Any, ...]:
         slots = tuple((s.index, tuple(round(v, 12) for v in s.values)) for s in arrangement.slots)
         return slots, tuple(round(float(g), 12) for g in goal)
 
-    def check(self, arrangement: Arrangement, goal: Sequence[float]) -> ReachResult:
+    def check(self, arrangement: Arrangement, goal: GoalLike) -> ReachResult:
         """The (possibly cached) reach result of `arrangement` for `goal` (m)."""
         key = self.key(arrangement, goal)
         cached = self._results.get(key)
@@ -89,7 +92,7 @@ class ReachCache:
         self.ik_calls += result.ik_calls
         return result
 
-    def evaluation(self, arrangement: Arrangement, goal: Sequence[float], weights: Weights) -> Evaluation:
+    def evaluation(self, arrangement: Arrangement, goal: GoalLike, weights: Weights) -> Evaluation:
         """An `Evaluation` built from the cached reach result (the URDF is regenerated, deterministic)."""
         g = [float(v) for v in goal]
         return Evaluation(arrangement, (g[0], g[1], g[2]), weights, self.check(arrangement, goal),
@@ -132,7 +135,7 @@ def excluded_by_chain(points: Sequence[np.ndarray], first_joint: np.ndarray, goa
                             inner, tolerance_m)
 
 
-def reach_excluded(arrangement: Arrangement, goal: Sequence[float],
+def reach_excluded(arrangement: Arrangement, goal: GoalLike,
                    tolerance_m: float = DEFAULT_TOLERANCE_M) -> bool:
     """True when `arrangement` provably cannot reach `goal` (m) within `tolerance_m`, for any joint angles.
 
@@ -291,7 +294,7 @@ class _Node:
                      max(self.segments_max_m, segment))
 
 
-def exact_search(catalog: Catalog, goal: Sequence[float], weights: Weights | None = None, *,
+def exact_search(catalog: Catalog, goal: GoalLike, weights: Weights | None = None, *,
                  cache: ReachCache | None = None, config: ExactConfig | None = None,
                  rng: np.random.Generator | None = None) -> SearchResult:
     """The cheapest reaching arrangement of `catalog` for `goal` (m), with its proof and IK calls."""
@@ -382,7 +385,7 @@ def _cheapest(catalog: Catalog, costs: list[float], usable: np.ndarray) -> Arran
 
 
 # -------------------------------------------------------------------------------------- refinement
-def refine_continuous(topology: Arrangement, goal: Sequence[float], weights: Weights, *, cache: ReachCache,
+def refine_continuous(topology: Arrangement, goal: GoalLike, weights: Weights, *, cache: ReachCache,
                       link_index: int, evaluations: int = 120, seed: int = 1) -> Evaluation | None:
     """The best reaching design CMA-ES finds with every link of `topology` made continuous, or None.
 
@@ -397,7 +400,7 @@ def refine_continuous(topology: Arrangement, goal: Sequence[float], weights: Wei
         return None
     bounds = np.array(link.variable_bounds * len(positions))  # (2 * n_links, 2)
     low, span = bounds[:, 0], bounds[:, 1] - bounds[:, 0]
-    start = []
+    start: list[float] = []
     for i in positions:
         m, s = topology.modules[i], topology.slots[i]
         start.extend(s.values if m.variables else (m.extension_m, m.twist_rad))
