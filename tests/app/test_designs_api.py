@@ -1,0 +1,207 @@
+"""POST/GET /designs in-process: submission, every bad input, 404s, pagination, URDF and image routes."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import func, select, update
+
+from app.core.config import Settings
+from app.core.db import session_scope
+from app.models import Design
+from tests.app.conftest import queued_messages
+
+GOAL = {"goal": {"position": [0.3, 0.2, 0.2]}}
+
+
+def count_designs(settings: Settings) -> int:
+    with session_scope(settings) as session:
+        return int(session.scalar(select(func.count(Design.id))) or 0)
+
+
+def test_post_design_queues_a_row_and_publishes_its_task(client: TestClient, settings: Settings) -> None:
+    response = client.post("/designs", json={**GOAL, "weights": {"joints": 0.05, "mass": 0.2}})
+    assert response.status_code == 202
+    body = response.json()
+    assert response.headers["location"] == f"/designs/{body['id']}"
+    assert int(response.headers["retry-after"]) >= 1
+    assert body["status"] == "queued"
+    assert body["goal"] == {"position": [0.3, 0.2, 0.2]}
+    assert body["weights"] == {"joints": 0.05, "mass": 0.2}
+    assert body["links"]["urdf"] == f"/designs/{body['id']}/urdf"
+    messages = queued_messages(settings)
+    assert len(messages) == 1
+    payload = json.loads(messages[0].read_text())
+    assert payload["headers"]["task"] == "armforge.design"
+    assert payload["headers"]["argsrepr"] == f"[{body['id']}]"
+    polled = client.get(response.headers["location"])
+    assert polled.status_code == 200 and polled.json()["status"] == "queued"
+
+
+def test_default_weights_are_the_papers(client: TestClient) -> None:
+    body = client.post("/designs", json=GOAL).json()
+    assert body["weights"] == {"joints": 0.025, "mass": 0.1}
+
+
+BAD_DESIGNS = [
+    ({"goal": {"position": [0.3, 0.2]}}, "goal.position"),
+    ({"goal": {"position": [0.3, 0.2, 0.2, 0.1]}}, "goal.position"),
+    ({"goal": {"position": [0.3, "a", 0.2]}}, "goal.position.1"),
+    ({"goal": {"position": ["0.3", 0.2, 0.2]}}, "goal.position.0"),
+    ({"goal": {"position": [True, 0.2, 0.2]}}, "goal.position.0"),
+    ({"goal": {"position": [3.5, 0.2, 0.2]}}, "goal.position.0"),
+    ({"goal": {"position": [0.3, -9.0, 0.2]}}, "goal.position.1"),
+    ({"goal": {"position": 0.3}}, "goal.position"),
+    ({"goal": [0.3, 0.2, 0.2]}, "goal"),
+    ({}, "goal"),
+    ({**GOAL, "weights": {"joints": -0.1}}, "weights.joints"),
+    ({**GOAL, "weights": {"mass": 1e9}}, "weights.mass"),
+    ({**GOAL, "weights": {"mass": "heavy"}}, "weights.mass"),
+    ({**GOAL, "weights": {"masses": 0.1}}, "weights.masses"),
+    ({**GOAL, "colour": "red"}, "colour"),
+    ({"goal": {"position": [0.3, 0.2, 0.2], "frame": "world"}}, "goal.frame"),
+    ({**GOAL, "policy": "No Such Policy!"}, "policy"),
+    ({**GOAL, "policy": 7}, "policy"),
+    ({**GOAL, "policy": "unknown-policy"}, "policy"),
+    ({**GOAL, "policy": "unknown-policy@3"}, "policy"),
+]
+
+
+@pytest.mark.parametrize(("body", "field"), BAD_DESIGNS)
+def test_bad_design_input_is_a_4xx_naming_the_field(client: TestClient, settings: Settings,
+                                                    body: dict[str, object], field: str) -> None:
+    response = client.post("/designs", json=body)
+    assert response.status_code == 422, response.text
+    assert response.headers["content-type"] == "application/problem+json"
+    problem = response.json()
+    assert problem["status"] == 422 and problem["title"]
+    assert field in [e["field"] for e in problem["errors"]], problem
+    assert field in problem["detail"]
+    assert count_designs(settings) == 0
+    assert queued_messages(settings) == []
+
+
+@pytest.mark.parametrize("raw", [b"[NaN, 1]", b'{"goal": {"position": [NaN, 0.2, 0.2]}}',
+                                 b'{"goal": {"position": [Infinity, 0.2, 0.2]}}'])
+def test_non_finite_goal_is_refused(client: TestClient, raw: bytes) -> None:
+    response = client.post("/designs", content=raw, headers={"content-type": "application/json"})
+    assert response.status_code in (400, 422), response.text
+    assert response.headers["content-type"] == "application/problem+json"
+
+
+def test_malformed_json_is_400(client: TestClient, settings: Settings) -> None:
+    response = client.post("/designs", content=b'{"goal": {"position": [0.3, 0.2,', headers={
+        "content-type": "application/json"})
+    assert response.status_code == 400
+    assert response.json()["errors"][0]["field"] == "body"
+    assert count_designs(settings) == 0
+
+
+def test_oversize_body_is_413(client: TestClient, settings: Settings) -> None:
+    body = json.dumps({**GOAL, "policy": "x" * (settings.max_body_bytes + 10)}).encode()
+    response = client.post("/designs", content=body, headers={"content-type": "application/json"})
+    assert response.status_code == 413
+    assert response.headers["content-type"] == "application/problem+json"
+
+    def chunks():  # no Content-Length: the limit applies while streaming
+        yield b'{"goal": {"position": [0.3, 0.2, 0.2]}, "policy": "'
+        for _ in range(settings.max_body_bytes // 1000 + 2):
+            yield b"x" * 1000
+        yield b'"}'
+
+    response = client.post("/designs", content=chunks(), headers={"content-type": "application/json"})
+    assert response.status_code == 413
+    assert count_designs(settings) == 0
+
+
+@pytest.mark.parametrize("path", ["/designs/999", "/designs/999/urdf", "/designs/999/image.png",
+                                  "/designs/999/thumbnail.png"])
+def test_unknown_design_is_404(client: TestClient, path: str) -> None:
+    response = client.get(path)
+    assert response.status_code == 404
+    assert response.headers["content-type"] == "application/problem+json"
+    assert "999" in response.json()["detail"]
+
+
+@pytest.mark.parametrize("path", ["/designs/abc", "/designs/0", "/designs/-1", "/designs/99999999999999999999"])
+def test_malformed_design_id_is_422(client: TestClient, path: str) -> None:
+    assert client.get(path).status_code == 422
+
+
+def _finish(settings: Settings, design_id: int, *, reached: bool) -> None:
+    """What a worker stores (tests/worker checks that a real one does)."""
+    result = {"arrangement": {"catalog": "hebi-x", "modules": [{"name": "X5-4", "group": "actuator"}]},
+              "reached": reached, "position_error_m": 0.001, "tolerance_m": 0.02, "joints": 1, "mass_kg": 0.3,
+              "objective": 0.9, "ik_solution": {"joint_0": 0.5}, "end_effector_m": [0.3, 0.2, 0.2]}
+    with session_scope(settings) as session:
+        session.execute(update(Design).where(Design.id == design_id).values(
+            status="succeeded", result=result, reached=reached, urdf="<robot name='arm'/>",
+            image_status="ready", image_png=b"\x89PNG-full", thumbnail_png=b"\x89PNG-small"))
+
+
+def test_urdf_and_images_wait_for_the_result_then_serve_it(client: TestClient, settings: Settings) -> None:
+    design_id = client.post("/designs", json=GOAL).json()["id"]
+    for suffix in ("urdf", "image.png", "thumbnail.png"):
+        early = client.get(f"/designs/{design_id}/{suffix}")
+        assert early.status_code == 409 and early.headers["content-type"] == "application/problem+json"
+    _finish(settings, design_id, reached=True)
+    body = client.get(f"/designs/{design_id}").json()
+    assert body["status"] == "succeeded" and body["reached"] is True
+    assert body["ik_solution"] == {"joint_0": 0.5} and body["arrangement"]["modules"][0]["group"] == "actuator"
+    urdf = client.get(f"/designs/{design_id}/urdf")
+    assert urdf.status_code == 200 and urdf.headers["content-type"].startswith("application/xml")
+    assert urdf.text == "<robot name='arm'/>"
+    image = client.get(f"/designs/{design_id}/image.png")
+    assert image.headers["content-type"] == "image/png" and image.content == b"\x89PNG-full"
+    assert client.get(f"/designs/{design_id}/thumbnail.png").content == b"\x89PNG-small"
+
+
+def test_list_is_newest_first_with_keyset_pages_and_filters(client: TestClient, settings: Settings) -> None:
+    ids = [client.post("/designs", json=GOAL).json()["id"] for _ in range(5)]
+    _finish(settings, ids[1], reached=True)
+    _finish(settings, ids[3], reached=False)
+    seen: list[int] = []
+    cursor = None
+    for _ in range(5):
+        params: dict[str, object] = {"limit": 2, **({"cursor": cursor} if cursor else {})}
+        page = client.get("/designs", params=params).json()
+        seen += [d["id"] for d in page["items"]]
+        cursor = page["next_cursor"]
+        if cursor is None:
+            break
+    assert seen == sorted(ids, reverse=True)
+    reached = client.get("/designs", params={"reached": "true"}).json()["items"]
+    assert [d["id"] for d in reached] == [ids[1]]
+    not_reached = client.get("/designs", params={"reached": "false"}).json()["items"]
+    assert [d["id"] for d in not_reached] == [ids[3]]
+    assert client.get("/designs", params={"policy": "nobody"}).json()["items"] == []
+
+
+@pytest.mark.parametrize("params", [{"limit": 0}, {"limit": 1000}, {"limit": "x"}, {"cursor": "not-a-cursor"},
+                                    {"reached": "maybe"}, {"policy": "Bad Name"}])
+def test_bad_list_parameters_are_422(client: TestClient, params: dict[str, object]) -> None:
+    response = client.get("/designs", params=params)
+    assert response.status_code == 422
+    assert response.headers["content-type"] == "application/problem+json"
+    assert next(iter(params)) in response.json()["detail"]
+
+
+def test_broker_down_is_503_and_nothing_is_stored(tmp_path, settings: Settings) -> None:
+    from tests.conftest import free_port
+
+    down = Settings(data_dir=settings.data_dir, redis_url=f"redis://127.0.0.1:{free_port()}/0", publish_timeout_s=1)
+    with TestClient(create_app_for(down), raise_server_exceptions=False) as client:
+        response = client.post("/designs", json=GOAL)
+        assert response.status_code == 503, response.text
+        assert response.headers["content-type"] == "application/problem+json"
+        assert "retry-after" in response.headers
+        assert count_designs(down) == 0
+        assert client.get("/designs").json()["items"] == []
+
+
+def create_app_for(settings: Settings):  # noqa: ANN201 - a FastAPI app
+    from app.main import create_app
+
+    return create_app(settings)

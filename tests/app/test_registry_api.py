@@ -1,0 +1,107 @@
+"""The policy registry: versions, aliases with history, resolution for designs, the artifact store."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import update
+
+from app.core.config import Settings
+from app.core.db import session_scope
+from app.models import Artifact
+from app.services.registry import ArtifactCorrupt, artifact_path, put_artifact, register_version, set_alias
+
+
+def register(settings: Settings, name: str, data: bytes, *, default: bool = False) -> int:
+    with session_scope(settings) as session:
+        version = register_version(session=session, name=name, data=data, algorithm="dqn", catalog="hebi-x",
+                                   metadata={"seed": 1}, metrics={"validation_success": 0.8}, source="test")
+        if default:
+            set_alias(session=session, name=name, alias="default", version=version.version, actor="test")
+        return version.version
+
+
+def test_versions_are_auto_numbered_and_browsable(client: TestClient, settings: Settings) -> None:
+    assert register(settings, "arm-dqn", b"one", default=True) == 1
+    assert register(settings, "arm-dqn", b"two") == 2
+    listing = client.get("/policies").json()["items"]
+    assert listing == [{"name": "arm-dqn", "description": "", "latest_version": 2, "aliases": {"default": 1}}]
+    policy = client.get("/policies/arm-dqn").json()
+    assert [v["version"] for v in policy["versions"]] == [1, 2]
+    version = client.get("/policies/arm-dqn/versions/2").json()
+    import hashlib
+
+    assert version["sha256"] == hashlib.sha256(b"two").hexdigest()
+    assert version["metrics"] == {"validation_success": 0.8} and version["aliases"] == []
+    assert client.get("/policies/arm-dqn/versions/3").status_code == 404
+    assert client.get("/policies/nobody").status_code == 404
+    assert client.get("/policies/Bad%20Name").status_code == 422
+
+
+def test_moving_an_alias_needs_a_key_and_is_audited(client: TestClient, settings: Settings, api_key: str) -> None:
+    register(settings, "arm-dqn", b"one", default=True)
+    register(settings, "arm-dqn", b"two")
+    url = "/policies/arm-dqn/aliases/default"
+    assert client.put(url, json={"version": 2}).status_code == 401
+    assert client.put(url, json={"version": 2}, headers={"X-API-Key": "wrong"}).status_code == 401
+    moved = client.put(url, json={"version": 2}, headers={"Authorization": f"Bearer {api_key}"})
+    assert moved.status_code == 200 and moved.json()["version"] == 2
+    champion = client.put("/policies/arm-dqn/aliases/champion", json={"version": 1}, headers={"X-API-Key": api_key})
+    assert champion.status_code == 200
+    history = client.get("/policies/arm-dqn").json()["alias_history"]
+    assert [(e["alias"], e["from_version"], e["to_version"], e["actor"]) for e in history] == [
+        ("default", None, 1, "test"), ("default", 1, 2, "tester"), ("champion", None, 1, "tester")]
+    bad = client.put(url, json={"version": 9}, headers={"X-API-Key": api_key})
+    assert bad.status_code == 422 and "version" in bad.json()["detail"]
+    assert client.put(url, json={"version": "2"}, headers={"X-API-Key": api_key}).status_code == 422
+    assert client.put(url, json={"version": 1, "x": 1}, headers={"X-API-Key": api_key}).status_code == 422
+    assert client.put("/policies/nobody/aliases/default", json={"version": 1},
+                      headers={"X-API-Key": api_key}).status_code == 404
+
+
+@pytest.mark.parametrize(("ref", "expected"), [(None, 1), ("arm-dqn", 1), ("arm-dqn@2", 2), ("arm-dqn:default", 1),
+                                               ("arm-dqn:champion", 2)])
+def test_designs_resolve_policy_references(client: TestClient, settings: Settings, ref: str | None,
+                                           expected: int) -> None:
+    register(settings, "arm-dqn", b"one", default=True)
+    register(settings, "arm-dqn", b"two")
+    with session_scope(settings) as session:
+        set_alias(session=session, name="arm-dqn", alias="champion", version=2, actor="test")
+    body = {"goal": {"position": [0.3, 0.2, 0.2]}, **({"policy": ref} if ref else {})}
+    response = client.post("/designs", json=body)
+    assert response.status_code == 202, response.text
+    assert response.json()["policy"] == {"name": "arm-dqn", "version": expected}
+    listed = client.get("/designs", params={"policy": "arm-dqn"}).json()["items"]
+    assert [d["id"] for d in listed] == [response.json()["id"]]
+
+
+def test_unknown_alias_or_version_is_422(client: TestClient, settings: Settings) -> None:
+    register(settings, "arm-dqn", b"one", default=True)
+    for ref in ("arm-dqn:nope", "arm-dqn@5", "other"):
+        response = client.post("/designs", json={"goal": {"position": [0.3, 0.2, 0.2]}, "policy": ref})
+        assert response.status_code == 422 and response.json()["errors"][0]["field"] == "policy"
+
+
+def test_no_registered_policy_leaves_the_choice_to_the_designer(client: TestClient) -> None:
+    body = client.post("/designs", json={"goal": {"position": [0.3, 0.2, 0.2]}}).json()
+    assert body["policy"] is None
+
+
+def test_artifacts_are_content_addressed_and_verified(tmp_path: Path, client: TestClient,
+                                                      settings: Settings) -> None:
+    with session_scope(settings) as session:
+        digest = put_artifact(session=session, data=b"weights")
+        assert put_artifact(session=session, data=b"weights") == digest
+        path = artifact_path(session=session, sha256=digest, cache_dir=tmp_path)
+        assert path.read_bytes() == b"weights" and path.parent == tmp_path
+        path.write_bytes(b"tampered cache")  # a bad cached copy is replaced from the store
+        assert artifact_path(session=session, sha256=digest, cache_dir=tmp_path).read_bytes() == b"weights"
+        session.execute(update(Artifact).values(data=b"tampered store"))
+        path.unlink()
+        with pytest.raises(ArtifactCorrupt, match="sha256"):
+            artifact_path(session=session, sha256=digest, cache_dir=tmp_path)
+        for bad in ("../" * 3 + "etc/passwd", "0" * 63, "g" * 64):
+            with pytest.raises(ArtifactCorrupt):
+                artifact_path(session=session, sha256=bad, cache_dir=tmp_path)
