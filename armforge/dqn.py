@@ -13,6 +13,7 @@ designer and the search engineer use: `q_values(arrangement, goal)` and `greedy(
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -26,7 +27,7 @@ from torch import nn
 from armforge.arrangement import Arrangement, Slot
 from armforge.catalog import Catalog, load_catalog
 from armforge.envs.modular import VALIDATION_GOALS_M, CachedReach, ModularArmEnv, encode, valid_actions
-from armforge.errors import PolicyError
+from armforge.errors import ConfigError, PolicyError
 from armforge.objective import Weights
 from armforge.reach import DEFAULT_TOLERANCE_M, IKSettings, ReachChecker
 from armforge.replay import ReplayBuffer, Step, hindsight_goal, step_rewards
@@ -100,6 +101,8 @@ class DQNConfig:
     """Random IK restarts per reach check during training (designs are re-verified with the default 6)."""
     ik_rounds: int = 6
     """IK + reset rounds per start during training."""
+    goal_m: tuple[float, ...] = ()
+    """A fixed training goal (x, y, z) in m; empty: goals uniform in the paper's box."""
 
     def __post_init__(self) -> None:
         require(len(self.hidden) >= 1 and all(1 <= h <= 4096 for h in self.hidden),
@@ -122,6 +125,7 @@ class DQNConfig:
         require(1 <= self.torch_threads <= 64, "torch_threads must be in [1, 64]")
         require(0 <= self.ik_restarts <= 100, "ik_restarts must be in [0, 100]")
         require(1 <= self.ik_rounds <= 100, "ik_rounds must be in [1, 100]")
+        require(len(self.goal_m) in (0, 3), "goal_m must be empty or three numbers (m)")
 
     def temperature(self, episode: int) -> float:
         """Boltzmann temperature at an episode index (0-based)."""
@@ -224,6 +228,26 @@ def _validate(policy: DQNPolicy, env: ModularArmEnv, weights: Weights) -> list[d
     return records
 
 
+def td_target(online: nn.Module, target_net: nn.Module, reward: torch.Tensor, next_obs: torch.Tensor,
+              done: torch.Tensor, next_mask: torch.Tensor, *, gamma: float, double: bool) -> torch.Tensor:
+    """Bootstrap targets (batch,): r + gamma * (1 - done) * Q_target(s', a*), a* among VALID actions only.
+
+    Double DQN picks a* with the online net; plain DQN takes the target net's valid maximum.
+    """
+    with torch.no_grad():
+        # A terminal next state has no valid action: keep one column finite so argmax is defined
+        # (its value is multiplied by (1 - done) = 0 anyway).
+        safe_mask = next_mask.clone()
+        safe_mask[:, 0] |= ~next_mask.any(dim=1)
+        target_q = target_net(next_obs)
+        if double:
+            choice = masked(online(next_obs), safe_mask).argmax(dim=1, keepdim=True)
+            next_value = target_q.gather(1, choice).squeeze(1)
+        else:
+            next_value = masked(target_q, safe_mask).max(dim=1).values
+        return reward + gamma * (1.0 - done) * next_value
+
+
 class _Learner:
     """Networks, optimiser and replay of one DQN run; `update` is one gradient step."""
 
@@ -243,18 +267,8 @@ class _Learner:
     def update(self) -> None:
         cfg = self.config
         batch = {k: torch.from_numpy(v) for k, v in self.buffer.sample(cfg.batch_size).items()}
-        with torch.no_grad():
-            next_mask = batch["next_mask"]
-            # A terminal next state has no valid action: keep one column finite so max() is defined.
-            safe_mask = next_mask.clone()
-            safe_mask[:, 0] |= ~next_mask.any(dim=1)
-            target_q = self.target_net(batch["next_obs"])
-            if cfg.double_dqn:
-                choice = masked(self.q_net(batch["next_obs"]), safe_mask).argmax(dim=1, keepdim=True)
-                next_value = target_q.gather(1, choice).squeeze(1)
-            else:
-                next_value = masked(target_q, safe_mask).max(dim=1).values
-            target = batch["reward"] + cfg.gamma * (1.0 - batch["done"]) * next_value
+        target = td_target(self.q_net, self.target_net, batch["reward"], batch["next_obs"], batch["done"],
+                           batch["next_mask"], gamma=cfg.gamma, double=cfg.double_dqn)
         q = self.q_net(batch["obs"]).gather(1, batch["action"].unsqueeze(1)).squeeze(1)
         loss = nn.functional.smooth_l1_loss(q, target)
         self.optimizer.zero_grad()
@@ -277,8 +291,8 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     checker = ReachChecker(settings=IKSettings(rounds=config.ik_rounds, restarts=config.ik_restarts))
-    env = ModularArmEnv(cat, weights=weights, reach=CachedReach(checker, tolerance_m=config.tolerance_m),
-                        tolerance_m=config.tolerance_m)
+    env = ModularArmEnv(cat, weights=weights, goal=config.goal_m or None,
+                        reach=CachedReach(checker, tolerance_m=config.tolerance_m), tolerance_m=config.tolerance_m)
     env.reset(seed=seed)
     width = env.max_modules * env.n_modules
     learner = _Learner(config, width + 3, env.n_modules, rng)
@@ -291,10 +305,8 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
     validation: list[dict[str, Any]] | None = None
     if resume:
         state = load_checkpoint(checkpoint_path)
-        if state.get("algorithm") != ALGORITHM or state.get("config") != asdict(config) \
+        if state.get("algorithm") != ALGORITHM or state.get("config") != json.dumps(asdict(config)) \
                 or state.get("catalog_sha256") != cat.sha256 or state.get("seed") != seed:
-            from armforge.errors import ConfigError
-
             raise ConfigError(f"cannot resume: {checkpoint_path} was written by a different run "
                               "(algorithm, catalog, seed or hyperparameters differ)")
         learner.q_net.load_state_dict(state["q_net"])
@@ -311,7 +323,7 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
 
     def checkpoint(episode: int) -> None:
         save_checkpoint(checkpoint_path, {
-            "algorithm": ALGORITHM, "config": asdict(config), "catalog_sha256": cat.sha256, "seed": seed,
+            "algorithm": ALGORITHM, "config": json.dumps(asdict(config)), "catalog_sha256": cat.sha256, "seed": seed,
             "episode": episode, "total_steps": total_steps, "q_net": learner.q_net.state_dict(),
             "target_net": learner.target_net.state_dict(), "optimizer": learner.optimizer.state_dict(),
             "buffer": learner.buffer.state(), "gradient_steps": learner.gradient_steps,
@@ -364,7 +376,7 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
         stats.add(episode_return, success)
         metrics.write({"episode": episode, "return": episode_return, "success": success,
                        "length": len(steps), "temperature": temperature, "goal_m": env.goal.tolist(),
-                       "arrangement": env.arrangement.names})
+                       "arrangement": env.arrangement.names, "end_effector_m": info.get("end_effector_m")})
         if episode % config.validate_every == 0 or episode == episodes:
             validation = _validate(policy, env, weights)
             policy.net.train()

@@ -160,10 +160,13 @@ def make_config(cls: type[C], values: Mapping[str, Any] | None) -> C:
         if kind_name == "bool" and not isinstance(value, bool):
             raise ConfigError(f"hyperparameter {name!r} must be true or false (got {value!r})")
         if kind_name.startswith("tuple"):
+            integers = kind_name.startswith("tuple[int")
+            number = int if integers else int | float
             if not isinstance(value, list | tuple) or not all(
-                    isinstance(v, int) and not isinstance(v, bool) for v in value):
-                raise ConfigError(f"hyperparameter {name!r} must be a list of integers (got {value!r})")
-            values[name] = tuple(value)
+                    isinstance(v, number) and not isinstance(v, bool) and math.isfinite(v) for v in value):
+                what = "integers" if integers else "finite numbers"
+                raise ConfigError(f"hyperparameter {name!r} must be a list of {what} (got {value!r})")
+            values[name] = tuple(int(v) if integers else float(v) for v in value)
     return cls(**values)
 
 
@@ -270,7 +273,7 @@ def _to_storable(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return {"__ndarray__": torch.from_numpy(np.ascontiguousarray(value).copy())}
     if isinstance(value, Mapping):
-        return {str(k): _to_storable(v) for k, v in value.items()}
+        return {k: _to_storable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
         return [_to_storable(v) for v in value]
     if isinstance(value, np.generic):

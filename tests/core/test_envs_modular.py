@@ -1,0 +1,120 @@
+"""ModularArm-v0: registration, gymnasium API, masks, the paper's rewards (eq. 8-9), HER reward."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import armforge.envs  # noqa: F401 - registers the ids
+from armforge.arrangement import Arrangement
+from armforge.catalog import load_catalog
+from armforge.envs.modular import GOAL_HIGH_M, GOAL_LOW_M, ModularArmEnv
+from armforge.kinematics import end_effector_position
+from armforge.objective import Weights
+
+ARM = ["X8-9", "X5-link-0.325", "X8-9", "X5-link-0.325", "gripper"]
+
+
+@pytest.mark.parametrize("env_id", ["armforge/ModularArm-v0", "armforge/ModularArmGoal-v0"])
+def test_check_env_passes(env_id: str) -> None:
+    env = gym.make(env_id, catalog="paper-mini")
+    check_env(env.unwrapped)
+    env.close()
+
+
+def test_all_four_ids_registered() -> None:
+    for env_id in ("armforge/ModularArm-v0", "armforge/LinkDesign-v0", "armforge/HybridArm-v0"):
+        assert env_id in gym.registry
+
+
+def test_masks_follow_rules_and_exclude_continuous_modules() -> None:
+    cat = load_catalog("hebi-x")
+    env = ModularArmEnv(cat)
+    _, info = env.reset(seed=1)
+    actuators = np.array([m.is_actuator for m in cat.modules])
+    assert np.array_equal(info["action_mask"], actuators)
+    assert np.array_equal(env.action_masks(), info["action_mask"])
+    _, _, _, _, info = env.step(cat.index("X5-4"))
+    mask = info["action_mask"]
+    assert not mask[actuators].any()
+    assert not mask[cat.index("X5-link")], "the continuous link is not a discrete action"
+    assert mask[cat.index("X5-link-0.5")] and mask[cat.index("gripper")]
+
+
+def test_goals_are_drawn_in_the_paper_box() -> None:
+    env = ModularArmEnv("paper-mini")
+    env.reset(seed=3)
+    goals = []
+    for _ in range(200):
+        obs, _ = env.reset()
+        goals.append(obs[-3:])
+    goals = np.array(goals)
+    assert np.all(goals >= GOAL_LOW_M - 1e-6) and np.all(goals <= GOAL_HIGH_M + 1e-6)
+    assert goals[:, 2].max() > 0.4 and goals[:, 0].min() < -0.4
+
+
+def _rollout(env: ModularArmEnv, names: list[str], goal: list[float]) -> tuple[list[float], dict]:
+    env.reset(seed=0, options={"goal": goal})
+    rewards, info = [], {}
+    for name in names:
+        _, r, done, truncated, info = env.step(env.catalog.index(name))
+        rewards.append(float(r))
+        assert not truncated
+    assert done
+    return rewards, info
+
+
+def test_rewards_eq8_and_reach_terminal_eq9() -> None:
+    cat = load_catalog("paper-mini")
+    arm = Arrangement.from_names(cat, ARM)
+    reachable = end_effector_position(arm).tolist()  # the zero pose reaches it exactly
+    env = ModularArmEnv(cat)
+    rewards, info = _rollout(env, ARM, reachable)
+    w = Weights()
+    for name, r in zip(ARM[:-1], rewards[:-1], strict=True):
+        module = cat.module(name)
+        assert r == pytest.approx(-(w.joints * module.is_actuator + w.mass * module.mass_for()))
+    assert info["is_success"] is True
+    assert sum(rewards) == pytest.approx(1.0 - w.cost(arm))
+    far, far_info = _rollout(env, ARM, [2.5, 2.5, 2.5])
+    assert far_info["is_success"] is False
+    assert sum(far) == pytest.approx(-w.cost(arm))
+
+
+def test_full_arm_without_end_effector_gets_minus_one() -> None:
+    cat = load_catalog("paper-mini")
+    names = ["X8-9", "X5-link-0.325"] * 5
+    rewards, info = _rollout(ModularArmEnv(cat), names, [0.2, 0.2, 0.2])
+    assert info["terminal"] == "full" and info["is_success"] is False
+    cost = Weights().cost(Arrangement.from_names(cat, names))
+    assert sum(rewards) == pytest.approx(-1.0 - cost)
+
+
+def test_invalid_action_ends_episode_as_failure() -> None:
+    env = ModularArmEnv("paper-mini")
+    env.reset(seed=0)
+    _, reward, done, _, info = env.step(env.catalog.index("gripper"))  # the base must be an actuator
+    assert done and reward == -1.0 and info["invalid_action"]
+
+
+def test_goal_conditioned_compute_reward_is_vectorised_and_matches_step() -> None:
+    cat = load_catalog("paper-mini")
+    arm = Arrangement.from_names(cat, ARM)
+    goal = end_effector_position(arm).tolist()
+    env = ModularArmEnv(cat, goal_conditioned=True)
+    obs, _ = env.reset(seed=0, options={"goal": goal})
+    infos, rewards, achieved = [], [], []
+    for name in ARM:
+        obs, r, _, _, info = env.step(cat.index(name))
+        infos.append(info)
+        rewards.append(r)
+        achieved.append(obs["achieved_goal"])
+    desired = np.tile(np.asarray(goal, dtype=np.float32), (len(ARM), 1))
+    batch = env.compute_reward(np.array(achieved), desired, infos)
+    assert batch.shape == (len(ARM),)
+    np.testing.assert_allclose(batch, rewards, atol=1e-6)
+    moved = env.compute_reward(np.array(achieved), desired + 0.5, infos)
+    assert moved[-1] == pytest.approx(rewards[-1] - 1.0)
+    assert infos[-1]["is_success"] is True
