@@ -59,6 +59,7 @@ def run_design(settings: Settings, design_id: int) -> str:
     owner = new_owner()
     if not claim(settings, Design, design_id, owner):
         return "skipped (not queued, or another delivery holds it)"
+    refused: str | None = None
     with session_scope(settings) as session:
         row = session.get(Design, design_id)
         assert row is not None  # claimed just now
@@ -73,8 +74,10 @@ def run_design(settings: Settings, design_id: int) -> str:
                 policy_path = artifact_path(session=session, sha256=version.sha256,
                                             cache_dir=settings.artifact_cache_dir)
             except ArtifactCorrupt as exc:
-                finish(settings, Design, design_id, owner, "failed", error=f"policy artifact refused: {exc}")
-                return "failed"
+                refused = f"policy artifact refused: {exc}"
+    if refused is not None:  # written after the read session closed (SQLite has one writer)
+        finish(settings, Design, design_id, owner, "failed", error=refused)
+        return "failed"
     from armforge.errors import ArmforgeError
     from armforge.objective import Weights
 

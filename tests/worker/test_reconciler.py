@@ -1,0 +1,53 @@
+"""The reconciler re-queues stale running jobs and re-sends old queued ones, as compare-and-sets."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+
+from sqlalchemy import update
+
+from app.core.config import Settings
+from app.core.db import session_scope
+from app.core.queue import make_celery
+from app.models import Design, TrainingJob, utcnow
+from worker.reconciler import reconcile_once
+
+
+def published(settings: Settings) -> list[tuple[str, str]]:
+    out = []
+    for path in sorted(settings.broker_dir.glob("*.msg")):
+        headers = json.loads(path.read_text())["headers"]
+        out.append((headers["task"], headers["argsrepr"]))
+    return out
+
+
+def test_reconciler_requeues_resends_and_gives_up(settings: Settings) -> None:
+    old = utcnow() - dt.timedelta(seconds=120)
+    with session_scope(settings) as session:
+        rows = [Design(goal_m=[0.3, 0.2, 0.2], weights={}, status="running", heartbeat_at=old, attempts=1),
+                Design(goal_m=[0.3, 0.2, 0.2], weights={}, status="queued", enqueued_at=old),
+                Design(goal_m=[0.3, 0.2, 0.2], weights={}, status="running", heartbeat_at=utcnow(), attempts=1),
+                Design(goal_m=[0.3, 0.2, 0.2], weights={}, status="running", heartbeat_at=old,
+                       attempts=settings.max_attempts),
+                Design(goal_m=[0.3, 0.2, 0.2], weights={}, status="queued")]
+        session.add_all(rows)
+        job = TrainingJob(algorithm="dqn", catalog="hebi-x", episodes=10, seed=0, weights={}, policy_name="dqn",
+                          status="running", heartbeat_at=old, attempts=1, cancel_requested=True)
+        session.add(job)
+        session.flush()
+        ids = [r.id for r in rows]
+    counts = reconcile_once(settings, make_celery(settings))
+    assert counts == {"requeued": 1, "resent": 1, "failed": 1, "cancelled": 1}
+    assert sorted(published(settings)) == sorted([("armforge.design", f"[{ids[0]}]"),
+                                                  ("armforge.design", f"[{ids[1]}]")])
+    with session_scope(settings) as session:
+        status = {r.id: r.status for r in session.query(Design)}
+        assert session.get(TrainingJob, job.id).status == "cancelled"  # type: ignore[union-attr]
+    assert [status[i] for i in ids] == ["queued", "queued", "running", "failed", "queued"]
+    # a second pass right away changes nothing: the re-sent rows were touched
+    assert reconcile_once(settings, make_celery(settings)) == {"requeued": 0, "resent": 0, "failed": 0,
+                                                                "cancelled": 0}
+    with session_scope(settings) as session:
+        session.execute(update(Design).where(Design.id == ids[2]).values(heartbeat_at=old))
+    assert reconcile_once(settings, make_celery(settings))["requeued"] == 1

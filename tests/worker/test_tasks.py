@@ -1,0 +1,179 @@
+"""The task bodies against a real database, the real designer, renderer and trainer (no broker here;
+tests/integration runs them under a real Celery worker)."""
+
+from __future__ import annotations
+
+import datetime as dt
+import io
+import threading
+import time
+from pathlib import Path
+
+from PIL import Image
+from sqlalchemy import update
+
+from app.core.config import Settings
+from app.core.db import session_scope
+from app.models import Artifact, Design, PolicyVersion, TrainingJob, utcnow
+from worker.lease import claim, fenced_update, new_owner
+from worker.tasks import run_design, run_training
+
+
+def queue_design(settings: Settings, version_id: int | None, goal: tuple[float, float, float] = (0.3, 0.2, 0.2)) -> int:
+    with session_scope(settings) as session:
+        row = Design(goal_m=list(goal), weights={"joints": 0.025, "mass": 0.1}, policy_version_id=version_id)
+        session.add(row)
+        session.flush()
+        return row.id
+
+
+def load(settings: Settings, model: type[Design] | type[TrainingJob], job_id: int) -> Design | TrainingJob:
+    with session_scope(settings) as session:
+        row = session.get(model, job_id)
+        assert row is not None
+        session.expunge(row)
+        return row
+
+
+def test_a_design_runs_is_verified_and_rendered(settings: Settings, registered_policy: int) -> None:
+    design_id = queue_design(settings, registered_policy)
+    assert run_design(settings, design_id) == "succeeded"
+    row = load(settings, Design, design_id)
+    assert isinstance(row, Design)
+    assert row.status == "succeeded" and row.attempts == 1 and row.lease_owner is None
+    assert row.result is not None and isinstance(row.reached, bool)
+    assert row.result["reached"] == row.reached
+    assert row.reached == (row.result["position_error_m"] <= row.result["tolerance_m"])
+    assert row.result["policy_used"] == {"name": "tiny-dqn", "version": 1}
+    assert row.urdf is not None and row.urdf.startswith("<?xml") and "<robot" in row.urdf
+    assert set(row.result["ik_solution"]) and row.result["arrangement"]["modules"][0]["group"] == "actuator"
+    assert row.image_status == "ready", row.image_error
+    assert row.image_png is not None and row.thumbnail_png is not None
+    assert Image.open(io.BytesIO(row.image_png)).size == (800, 600)
+    assert Image.open(io.BytesIO(row.thumbnail_png)).size == (200, 150)
+
+
+def test_a_duplicate_delivery_runs_once(settings: Settings, registered_policy: int) -> None:
+    design_id = queue_design(settings, registered_policy)
+    assert run_design(settings, design_id) == "succeeded"
+    assert run_design(settings, design_id).startswith("skipped")
+    assert load(settings, Design, design_id).attempts == 1
+
+
+def test_only_one_of_two_concurrent_claims_wins(settings: Settings) -> None:
+    design_id = queue_design(settings, None)
+    results: list[bool] = []
+    barrier = threading.Barrier(4)
+
+    def contend() -> None:
+        barrier.wait()
+        results.append(claim(settings, Design, design_id, new_owner()))
+
+    threads = [threading.Thread(target=contend) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(results) == [False, False, False, True]
+
+
+def test_a_stale_lease_can_be_taken_over_and_fences_the_old_owner(settings: Settings) -> None:
+    design_id = queue_design(settings, None)
+    first, second = new_owner(), new_owner()
+    assert claim(settings, Design, design_id, first)
+    assert not claim(settings, Design, design_id, second)  # fresh heartbeat: still the first one's
+    with session_scope(settings) as session:
+        session.execute(update(Design).values(heartbeat_at=utcnow() - dt.timedelta(seconds=60)))
+    assert claim(settings, Design, design_id, second)
+    assert not fenced_update(settings, Design, design_id, first, error="late write")
+    assert load(settings, Design, design_id).error is None
+
+
+def test_a_job_out_of_attempts_ends_failed(settings: Settings) -> None:
+    design_id = queue_design(settings, None)
+    with session_scope(settings) as session:
+        session.execute(update(Design).values(attempts=settings.max_attempts))
+    assert run_design(settings, design_id).startswith("skipped")
+    row = load(settings, Design, design_id)
+    assert row.status == "failed" and "attempts" in (row.error or "")
+
+
+def test_a_tampered_policy_artifact_fails_the_design_with_a_reason(settings: Settings, registered_policy: int) -> None:
+    with session_scope(settings) as session:
+        version = session.get(PolicyVersion, registered_policy)
+        assert version is not None
+        session.execute(update(Artifact).where(Artifact.sha256 == version.sha256).values(data=b"evil"))
+    design_id = queue_design(settings, registered_policy)
+    assert run_design(settings, design_id) == "failed"
+    row = load(settings, Design, design_id)
+    assert row.status == "failed" and "sha256" in (row.error or "")
+
+
+def queue_training(settings: Settings, episodes: int, **extra: object) -> int:
+    with session_scope(settings) as session:
+        job = TrainingJob(algorithm="dqn", catalog="hebi-x", episodes=episodes, seed=3,
+                          weights={"joints": 0.025, "mass": 0.1}, hyperparameters=dict(extra.pop("hp", {})),
+                          policy_name="trained-dqn", progress={"episode": 0, "total": episodes}, metrics=[], **extra)
+        session.add(job)
+        session.flush()
+        return job.id
+
+
+def test_training_registers_a_version_linked_to_its_job(settings: Settings) -> None:
+    job_id = queue_training(settings, 20)
+    assert run_training(settings, job_id) == "succeeded"
+    job = load(settings, TrainingJob, job_id)
+    assert isinstance(job, TrainingJob)
+    assert job.status == "succeeded" and job.progress and job.progress["episode"] == 20
+    assert job.metrics and job.metrics[-1]["episode"] == 20
+    with session_scope(settings) as session:
+        version = session.get(PolicyVersion, job.policy_version_id)
+        assert version is not None and version.source_job_id == job_id and version.version == 1
+        assert version.policy.name == "trained-dqn" and version.meta["algorithm"] == "dqn"
+
+
+def test_training_with_a_bad_hyperparameter_fails_with_a_reason(settings: Settings) -> None:
+    job_id = queue_training(settings, 5, hp={"no_such_setting": 1})
+    assert run_training(settings, job_id) == "failed"
+    job = load(settings, TrainingJob, job_id)
+    assert job.status == "failed" and "no_such_setting" in (job.error or "")
+
+
+def test_cancellation_is_cooperative(settings: Settings) -> None:
+    job_id = queue_training(settings, 5000)
+
+    def cancel_when_running() -> None:
+        for _ in range(400):
+            row = load(settings, TrainingJob, job_id)
+            if isinstance(row, TrainingJob) and row.progress and row.progress.get("episode", 0) > 0:
+                break
+            time.sleep(0.02)
+        with session_scope(settings) as session:
+            session.execute(update(TrainingJob).values(cancel_requested=True))
+
+    thread = threading.Thread(target=cancel_when_running)
+    thread.start()
+    started = time.monotonic()
+    assert run_training(settings, job_id) == "cancelled"
+    thread.join()
+    job = load(settings, TrainingJob, job_id)
+    assert isinstance(job, TrainingJob)
+    assert job.status == "cancelled" and job.progress and 0 < job.progress["episode"] < 5000
+    assert job.policy_version_id is None
+    assert time.monotonic() - started < 60
+
+
+def test_a_job_whose_worker_died_resumes_from_its_checkpoint(settings: Settings) -> None:
+    from armforge.training import train
+
+    job_id = queue_training(settings, 30)
+    out_dir: Path = settings.training_dir / f"job-{job_id}"
+    train("dqn", catalog="hebi-x", episodes=30, seed=3, out_dir=out_dir, callback=lambda p: p.episode < 12)
+    with session_scope(settings) as session:  # the state a dead worker leaves: running, silent, 1 attempt
+        session.execute(update(TrainingJob).values(status="running", attempts=1, lease_owner="dead:1:x",
+                                                   heartbeat_at=utcnow() - dt.timedelta(seconds=60)))
+    assert run_training(settings, job_id) == "succeeded"
+    job = load(settings, TrainingJob, job_id)
+    assert isinstance(job, TrainingJob)
+    assert job.resumed_count == 1 and job.attempts == 2 and job.progress and job.progress["episode"] == 30
+    assert job.metrics[0]["episode"] > 12  # this attempt started after the checkpoint, not from episode 1
