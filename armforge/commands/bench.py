@@ -20,9 +20,9 @@ def add_parser(sub: Any) -> None:
 
     designers = bench.add_parser("designers", help="every designer on the same goals (table and JSON)")
     designers.add_argument("--catalog", default="paper-mini")
-    designers.add_argument("--goals", type=positive_int, default=20, help="number of goals (at least 1)")
+    designers.add_argument("--goals", type=int, default=20, help="number of goals (at least 1)")
     designers.add_argument("--seed", type=non_negative_int, default=0)
-    designers.add_argument("--budget", type=positive_int, default=2000,
+    designers.add_argument("--budget", type=int, default=2000,
                            help="evaluations for the GA and random search (default 2000)")
     designers.add_argument("--designers", default=None,
                            help="comma-separated subset (default: all available)")
