@@ -149,8 +149,9 @@ def design(goal: Sequence[float], weights: Weights | None = None, *, policy: str
     """
     target = validate_goal(goal)
     weights = weights or Weights()
-    name, path = resolve_policy(policy, catalog)
-    designer, artifact = load_designer(path, load_catalog(catalog) if catalog is not None else None)
+    expected = load_catalog(catalog) if catalog is not None else None
+    name, path = resolve_policy(policy, None if expected is None else expected.name)
+    designer, artifact = load_designer(path, expected)
     arrangement = designer.greedy(target.tolist(), weights)
     if not arrangement.slots:
         raise PolicyError(f"policy {name!r} proposed no module at all for goal {target.tolist()}")

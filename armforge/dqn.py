@@ -97,8 +97,8 @@ class DQNConfig:
     """Reach tolerance eps_p in m."""
     torch_threads: int = 1
     """torch intra-op threads (1 keeps runs deterministic and polite on a shared machine)."""
-    ik_restarts: int = 2
-    """Random IK restarts per reach check during training (designs are re-verified with the default 6)."""
+    ik_restarts: int = 6
+    """Random IK restarts per reach check during training (6 = the check designs are verified with)."""
     ik_rounds: int = 6
     """IK + reset rounds per start during training."""
     goal_m: tuple[float, ...] = ()

@@ -44,10 +44,9 @@ def run(args: argparse.Namespace) -> int:
 
     def callback(progress: Progress) -> bool:
         if bar is not None:
-            bar.n = progress.episode
             bar.set_postfix(reward=f"{progress.mean_reward:+.3f}", success=f"{progress.success_rate:.0%}",
                             eps=f"{progress.episodes_per_s:.1f}/s", refresh=False)
-            bar.refresh()
+            bar.update(progress.episode - bar.n)  # tqdm throttles redraws itself
         return True
 
     try:
