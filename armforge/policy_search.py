@@ -6,7 +6,8 @@ a reaching end-effector) scores a prefix s extended by module a as -cost(s) + Q(
 the finished arm's F. The beam keeps the `width` best-scored prefixes per depth; every finished arm met
 on the way is a candidate. Candidates are then verified in order of predicted F with the shared reach
 check, skipping those that `search.reach_excluded` proves cannot reach (no IK spent) and those no
-cheaper than the best verified arm (they cannot beat it), up to `max_checks` reach checks.
+cheaper than the best verified arm (they cannot beat it), up to `max_checks` reach checks. The greedy
+rollout is verified first, so the result is never worse than the greedy designer's.
 
 Works with any policy exposing `catalog`, `max_modules` and `q_values(arrangement, goal)` returning
 either Q-values (n_modules,) with -inf on invalid modules (`armforge.dqn.DQNPolicy`) or a pair
@@ -15,6 +16,7 @@ either Q-values (n_modules,) with -inf on invalid modules (`armforge.dqn.DQNPoli
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -66,6 +68,23 @@ def _q_and_link(policy: Any, arrangement: Arrangement, goal: list[float]) -> tup
     return np.asarray(out, dtype=float), ()
 
 
+def _greedy(policy: Any, goal: list[float], max_modules: int, ends: np.ndarray) -> Arrangement | None:
+    """The greedy rollout (highest Q each step, the last slot finishing the arm), or None if unfinished."""
+    arrangement = Arrangement(policy.catalog, ())
+    for _ in range(max_modules):
+        q, link = _q_and_link(policy, arrangement, goal)
+        if len(arrangement) == max_modules - 1 and np.any(np.isfinite(q) & ends):
+            q = np.where(ends, q, -np.inf)
+        if not np.any(np.isfinite(q)):
+            return None
+        k = int(np.argmax(q))
+        module = policy.catalog.modules[k]
+        arrangement = Arrangement(policy.catalog, (*arrangement.slots, Slot(k, link if module.variables else ())))
+        if module.is_end_effector:
+            return arrangement
+    return None
+
+
 def policy_search(policy: Any, goal: GoalLike, weights: Weights | None = None, *, cache: ReachCache,
                   config: BeamConfig | None = None) -> PolicySearchResult:
     """The best reach-verified arm a beam search over `policy`'s Q-values finds for `goal` (m)."""
@@ -105,6 +124,9 @@ def policy_search(policy: Any, goal: GoalLike, weights: Weights | None = None, *
         beam = children[: config.width]
 
     ranked = sorted(candidates.values(), key=lambda t: -t[0])
+    greedy = _greedy(policy, goal_list, max_modules, ends)
+    if greedy is not None:  # verified first, so the search is never worse than the greedy rollout
+        ranked = [(math.inf, greedy), *(t for t in ranked if t[1].slots != greedy.slots)]
     if not ranked:
         raise ConfigError("the policy proposed no finished arm")
     best: tuple[float, Arrangement] | None = None
