@@ -14,6 +14,7 @@ mean_joints. Designers whose policy file does not exist are reported as unavaila
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -66,6 +67,8 @@ class Outcome:
     mass_kg: float
     joints: int
     arrangement: list[str] = field(default_factory=list)
+    proven: bool | None = None
+    """For exact search: whether optimality was proven within its limits (None for other designers)."""
 
     @classmethod
     def of(cls, designer: str, evaluation: Evaluation, ik_calls: int, seconds: float) -> Outcome:
@@ -138,8 +141,13 @@ def default_policy_paths(catalog: Catalog) -> dict[str, Path]:
 
 
 def build_designers(catalog: Catalog, weights: Weights, budget: int, names: Sequence[str],
-                    policies: Mapping[str, Path]) -> tuple[dict[str, DesignFn], dict[str, str]]:
-    """({name: design function} for the available designers, {name: why unavailable} for the rest)."""
+                    policies: Mapping[str, Path], proofs: list[bool] | None = None,
+                    ) -> tuple[dict[str, DesignFn], dict[str, str]]:
+    """({name: design function} for the available designers, {name: why unavailable} for the rest).
+
+    `proofs` collects, per exact-search call, whether it proved optimality.
+    """
+    proofs = proofs if proofs is not None else []
     fns: dict[str, DesignFn] = {}
     missing: dict[str, str] = {}
     loaded: dict[str, Any] = {}
@@ -156,7 +164,7 @@ def build_designers(catalog: Catalog, weights: Weights, budget: int, names: Sequ
 
     for name in names:
         if name == "exact":
-            fns[name] = _exact_fn(catalog, weights)
+            fns[name] = _exact_fn(catalog, weights, proofs)
         elif name == "ga":
             fns[name] = _baseline_fn(genetic_algorithm, catalog, weights, budget)
         elif name == "random":
@@ -180,9 +188,10 @@ def build_designers(catalog: Catalog, weights: Weights, budget: int, names: Sequ
     return fns, missing
 
 
-def _exact_fn(catalog: Catalog, weights: Weights) -> DesignFn:
+def _exact_fn(catalog: Catalog, weights: Weights, proofs: list[bool]) -> DesignFn:
     def run(goal: np.ndarray, cache: ReachCache, rng: np.random.Generator) -> tuple[Evaluation, int]:
         result = exact_search(catalog, goal, weights, cache=cache, config=ExactConfig())
+        proofs.append(result.proven)
         return result.evaluation, result.ik_calls
     return run
 
@@ -253,7 +262,8 @@ def run_benchmark(catalog: str | Catalog, *, goals: int, seed: int, budget: int 
     names = list(designers) if designers is not None else list(DESIGNERS)
     parse_designers(",".join(names))
     weights = weights or Weights()
-    fns, missing = build_designers(cat, weights, budget, names, policies or default_policy_paths(cat))
+    proofs: list[bool] = []
+    fns, missing = build_designers(cat, weights, budget, names, policies or default_policy_paths(cat), proofs)
     goal_list = sample_goals(goals, np.random.default_rng(seed))
     outcomes: dict[str, list[Outcome]] = {name: [] for name in fns}
     start = time.perf_counter()
@@ -272,7 +282,10 @@ def run_benchmark(catalog: str | Catalog, *, goals: int, seed: int, budget: int 
     rows = []
     for name in names:
         if name in outcomes:
-            rows.append(summarize(name, outcomes[name], exact))
+            row = summarize(name, outcomes[name], exact)
+            if name == "exact":
+                row = dataclasses.replace(row, note=f"optimality proven on {sum(proofs)}/{len(proofs)} goals")
+            rows.append(row)
         else:
             rows.append(unavailable(name, missing.get(name, "not run")))
     return BenchmarkRun(cat.name, seed, budget, goal_list, rows, outcomes, time.perf_counter() - start)
@@ -291,7 +304,8 @@ def table(rows: Sequence[Row]) -> str:
         if not r.available:
             lines.append(f"| {r.designer} | unavailable: {r.note} | | | | | | |")
             continue
-        lines.append(f"| {r.designer} | {_fmt(r.success_rate, '.0%')} | {_fmt(r.mean_objective, '.4f')} "
+        name = f"{r.designer} ({r.note})" if r.note else r.designer
+        lines.append(f"| {name} | {_fmt(r.success_rate, '.0%')} | {_fmt(r.mean_objective, '.4f')} "
                      f"| {_fmt(None if r.mean_gap_to_exact is None else 100 * r.mean_gap_to_exact, '.2f')}% "
                      f"| {_fmt(r.ik_calls_per_design, '.1f')} | {_fmt(r.median_seconds_per_design, '.3f')} "
                      f"| {_fmt(r.mean_mass_kg, '.3f')} | {_fmt(r.mean_joints, '.2f')} |")

@@ -185,8 +185,10 @@ class ExactConfig:
 
     max_checks: int = 20_000
     """Reach checks before the search stops without a proof."""
-    max_expansions: int = 400_000
-    """Prefixes popped from the queue before the search stops without a proof."""
+    max_expansions: int = 60_000
+    """Prefixes popped from the queue before the search stops without a proof. On hebi-x (13 usable
+    modules, cheap light brackets) a proof can need 50k-400k expansions (5-15 s, and ~10 nodes queued
+    per expansion, about 0.5 KB each); 60k keeps one goal near 5 s and 300 MB."""
     refine: bool = True
     """Optimise continuous link variables with CMA-ES when the catalog has a continuous link."""
     refine_topologies: int = 3
