@@ -27,6 +27,7 @@ from armforge.catalog import load_catalog
 from armforge.envs.link_design import LinkDesignEnv
 from armforge.errors import ConfigError
 from armforge.objective import Weights
+from armforge.replay import ReplayBuffer
 from armforge.training import (
     CHECKPOINT_NAME,
     METRICS_NAME,
@@ -349,39 +350,6 @@ def load_optimizer_state(opt: torch.optim.Optimizer, state: Mapping[str, Any]) -
     opt.load_state_dict({"state": {int(k): v for k, v in state["state"]}, "param_groups": state["param_groups"]})
 
 
-# --- replay -------------------------------------------------------------------------------------------
-
-
-class ArrayBuffer:
-    """A ring buffer of transitions stored as named numpy arrays (float32 unless given)."""
-
-    def __init__(self, capacity: int, fields: Mapping[str, tuple[tuple[int, ...], Any]]) -> None:
-        self.capacity = capacity
-        self.data = {name: np.zeros((capacity, *shape), dtype=dtype) for name, (shape, dtype) in fields.items()}
-        self.size = 0
-        self.cursor = 0
-
-    def add(self, **values: Any) -> None:
-        for name, array in self.data.items():
-            array[self.cursor] = values[name]
-        self.cursor = (self.cursor + 1) % self.capacity
-        self.size = min(self.size + 1, self.capacity)
-
-    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-        """A uniform batch as tensors (with replacement)."""
-        idx = rng.integers(0, self.size, batch_size)
-        return {name: torch.from_numpy(array[idx]) for name, array in self.data.items()}
-
-    def state(self) -> dict[str, Any]:
-        return {"size": self.size, "cursor": self.cursor,
-                "data": {name: array[: self.size].copy() for name, array in self.data.items()}}
-
-    def load(self, state: Mapping[str, Any]) -> None:
-        self.size, self.cursor = int(state["size"]), int(state["cursor"])
-        for name, array in self.data.items():
-            array[: self.size] = state["data"][name]
-
-
 # --- training on the relaxed problem -------------------------------------------------------------------
 
 VALIDATION_RANGES: tuple[tuple[float, float], ...] = ((0.2, 0.2), (0.35, 0.35), (0.5, 0.5), (0.65, 0.65), (0.8, 0.8))
@@ -422,30 +390,34 @@ def relaxed_greedy_episode(env: LinkDesignEnv, learner: SACLearner, goal: Sequen
 
 def train_relaxed(*, catalog: str, episodes: int, seed: int, weights: Weights,
                   hyperparameters: dict[str, Any] | None, out_dir: Path, callback: Callback | None = None,
-                  resume: bool = False, command: str | None = None) -> TrainResult:
-    """Train SAC with HER on LinkDesign-v0 (paper Fig. 3); returns where the files went."""
+                  resume: bool = False, command: str | None = None,
+                  goal: Sequence[float] | None = None) -> TrainResult:
+    """Train SAC with HER on LinkDesign-v0 (paper Fig. 3); returns where the files went.
+
+    `goal` (two fractions) fixes the range centre of every episode; by default each episode draws one.
+    """
     with single_thread():
         return _train_relaxed(catalog=catalog, episodes=episodes, seed=seed, weights=weights,
                               hyperparameters=hyperparameters, out_dir=out_dir, callback=callback,
-                              resume=resume, command=command)
+                              resume=resume, command=command, goal=goal)
 
 
 def _train_relaxed(*, catalog: str, episodes: int, seed: int, weights: Weights,
                    hyperparameters: dict[str, Any] | None, out_dir: Path, callback: Callback | None,
-                   resume: bool, command: str | None) -> TrainResult:
+                   resume: bool, command: str | None, goal: Sequence[float] | None) -> TrainResult:
     cfg = make_config(SACConfig, hyperparameters)
     cat = load_catalog(catalog)
     env = LinkDesignEnv(catalog=cat, links=cfg.links, weights=weights, range_halfwidth=cfg.range_halfwidth,
-                        goal_conditioned=True)
+                        goal_conditioned=True, goal=goal)
     val_env = LinkDesignEnv(catalog=cat, links=cfg.links, weights=weights, range_halfwidth=cfg.range_halfwidth,
                             goal_conditioned=True)
     learner = new_relaxed_learner(cfg, seed)
     n_obs = 1 + 3 * cfg.links
-    buffer = ArrayBuffer(cfg.buffer_size, {
+    rng = np.random.default_rng(seed)
+    buffer = ReplayBuffer(cfg.buffer_size, {
         "obs": ((n_obs,), np.float32), "achieved": ((2,), np.float32), "desired": ((2,), np.float32),
         "u": ((2,), np.float32), "reward": ((), np.float32), "next_obs": ((n_obs,), np.float32),
-        "next_achieved": ((2,), np.float32), "done": ((), np.float32)})
-    rng = np.random.default_rng(seed)
+        "next_achieved": ((2,), np.float32), "done": ((), np.float32)}, rng)
     generator = torch.Generator().manual_seed(seed)
     stats = RecentStats(cfg.stats_window)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -454,9 +426,9 @@ def _train_relaxed(*, catalog: str, episodes: int, seed: int, weights: Weights,
     env.reset(seed=seed)
     if resume:
         state = load_checkpoint(checkpoint_path)
-        _check_resumable(state, "sac-relaxed", cfg, seed)
+        check_resumable(state, "sac-relaxed", cfg, seed)
         learner.load(state["learner"])
-        buffer.load(state["buffer"])
+        buffer.load_state(state["buffer"])
         restore_numpy_rng(rng, state["rng"])
         restore_numpy_rng(env.np_random, state["env_rng"])
         generator.set_state(state["torch_rng"])
@@ -474,7 +446,7 @@ def _train_relaxed(*, catalog: str, episodes: int, seed: int, weights: Weights,
             "torch_rng": generator.get_state(), "stats": stats.state(), "validation": validation})
 
     def update() -> None:
-        batch = buffer.sample(cfg.batch_size, rng)
+        batch = {k: torch.from_numpy(v) for k, v in buffer.sample(cfg.batch_size).items()}
         x = relaxed_inputs(batch["obs"], batch["achieved"], batch["desired"], cfg.links)
         x_next = relaxed_inputs(batch["next_obs"], batch["next_achieved"], batch["desired"], cfg.links)
         target = batch["reward"] + cfg.gamma * (1.0 - batch["done"]) * learner.soft_value(x_next, generator)
@@ -549,7 +521,7 @@ def _success(validation: list[dict[str, Any]] | None) -> float | None:
     return None if not validation else float(np.mean([bool(r["reached"]) for r in validation]))
 
 
-def _check_resumable(state: Mapping[str, Any], algorithm: str, cfg: Any, seed: int) -> None:
+def check_resumable(state: Mapping[str, Any], algorithm: str, cfg: Any, seed: int) -> None:
     """ConfigError unless a checkpoint was written by the same algorithm, config and seed."""
     if state.get("algorithm") != algorithm:
         raise ConfigError(f"cannot resume: the checkpoint is from {state.get('algorithm')!r}, not {algorithm!r}")

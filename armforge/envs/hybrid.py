@@ -1,0 +1,197 @@
+"""`armforge/HybridArm-v0`: discrete modules plus continuous link variables (parameterised actions).
+
+Each step chooses a catalog module and a vector of link variables (extension m, twist rad); the
+variables are used only when the chosen module is the continuous link (one with `variables`).
+Link presets (discrete links) are masked out: here a link's shape is always chosen continuously.
+The connection rules come from `allowed_next`, the reach check is the real PyBullet IK
+(`ReachChecker`), and rewards are the paper's eq. 8 (every step, with the link's mass depending on
+its extension) and eq. 9 (terminal), so an episode's return is F(A, T) of the finished arm.
+
+Observation (Box): [one-hot arrangement (max_modules * n_modules), per-slot design variables
+(max_modules * 3: extension fraction, cos twist, sin twist; zeros for discrete modules and empty
+slots), goal (3, m)]. The goal-conditioned variant gives {"observation": the first two parts,
+"achieved_goal": tool position (m), "desired_goal": goal (m)} and a vectorised `compute_reward`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from armforge.arrangement import Arrangement, Slot, allowed_next
+from armforge.catalog import Catalog, load_catalog
+from armforge.envs.link_design import continuous_link
+from armforge.envs.modular import GOAL_HIGH_M, GOAL_LOW_M, encode
+from armforge.kinematics import end_effector_position, max_reach_m
+from armforge.objective import Weights
+from armforge.reach import DEFAULT_TOLERANCE_M, GOAL_BOUND_M, ReachChecker, ReachResult, validate_goal
+
+SLOT_VARIABLES = 3
+"""Width of each slot's design-variable encoding: (extension / max extension, cos twist, sin twist)."""
+
+
+def hybrid_mask(catalog: Catalog, indices: Sequence[int], max_modules: int) -> np.ndarray:
+    """Modules allowed next here: the connection rules, minus link presets (links are continuous)."""
+    presets = np.array([m.group == "link" and not m.variables for m in catalog.modules], dtype=bool)
+    return allowed_next(catalog, indices, max_modules) & ~presets
+
+
+def encode_variables(arrangement: Arrangement, max_modules: int) -> np.ndarray:
+    """(max_modules * 3,) float32: each continuous link's (extension fraction, cos twist, sin twist)."""
+    out = np.zeros((max_modules, SLOT_VARIABLES), dtype=np.float32)
+    for row, (module, slot) in enumerate(zip(arrangement.modules, arrangement.slots, strict=True)):
+        if module.variables and row < max_modules:
+            extension, twist = slot.values
+            out[row] = (extension / module.variable_bounds[0][1], math.cos(twist), math.sin(twist))
+    return out.reshape(-1)
+
+
+def clip_link_values(catalog: Catalog, values: Any) -> tuple[float, float]:
+    """(extension m, twist rad) clipped into the continuous link's bounds, twist strictly below its top."""
+    _, link = continuous_link(catalog)
+    (e_lo, e_hi), (t_lo, t_hi) = link.variable_bounds
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    extension = float(np.clip(v[0], e_lo, e_hi)) if np.isfinite(v[0]) else e_lo
+    twist = float(np.clip(v[1], t_lo, t_hi)) if np.isfinite(v[1]) else t_lo
+    if twist >= t_hi and t_hi - t_lo >= 2 * math.pi - 1e-9:
+        twist = t_lo  # the twist range is a full turn: 2*pi is the same link as 0
+    return extension, twist
+
+
+class HybridArmEnv(gym.Env[Any, Any]):
+    """Parameterised-action design MDP. Action = (module index, (extension m, twist rad))."""
+
+    metadata = {"render_modes": []}  # noqa: RUF012 - gymnasium's convention
+
+    def __init__(self, catalog: str | Catalog = "hebi-x", *, weights: Weights | None = None,
+                 goal: Sequence[float] | None = None, max_modules: int | None = None,
+                 goal_conditioned: bool = False, checker: ReachChecker | None = None,
+                 tolerance_m: float = DEFAULT_TOLERANCE_M) -> None:
+        self.catalog = load_catalog(catalog) if isinstance(catalog, str) else catalog
+        self.link_index, self.link = continuous_link(self.catalog)
+        self.weights = weights or Weights()
+        self.max_modules = max_modules or self.catalog.max_modules
+        self.fixed_goal = None if goal is None else validate_goal(goal)
+        self.goal_conditioned = goal_conditioned
+        self.tolerance_m = tolerance_m
+        self.checker = checker if checker is not None else ReachChecker()
+        self.n_modules = len(self.catalog)
+        bounds = np.array(self.link.variable_bounds, dtype=np.float32)
+        self.variable_low, self.variable_high = bounds[:, 0], bounds[:, 1]
+        self.action_space = spaces.Tuple((spaces.Discrete(self.n_modules),
+                                          spaces.Box(self.variable_low, self.variable_high, dtype=np.float32)))
+        width = self.max_modules * (self.n_modules + SLOT_VARIABLES)
+        goal_space = spaces.Box(-GOAL_BOUND_M, GOAL_BOUND_M, shape=(3,), dtype=np.float32)
+        if goal_conditioned:
+            self.observation_space: spaces.Space[Any] = spaces.Dict({
+                "observation": spaces.Box(-1.0, 1.0, shape=(width,), dtype=np.float32),
+                "achieved_goal": goal_space, "desired_goal": goal_space})
+        else:
+            low = np.concatenate([np.full(width, -1.0), np.full(3, -GOAL_BOUND_M)]).astype(np.float32)
+            high = np.concatenate([np.ones(width), np.full(3, GOAL_BOUND_M)]).astype(np.float32)
+            self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.goal = np.zeros(3)
+        self.arrangement = Arrangement(self.catalog, ())
+        self._achieved = np.zeros(3)
+        self.reach_checks = 0
+
+    @property
+    def indices(self) -> list[int]:
+        return [s.index for s in self.arrangement.slots]
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        super().reset(seed=seed)
+        if options and options.get("goal") is not None:
+            self.goal = validate_goal(options["goal"])
+        elif self.fixed_goal is not None:
+            self.goal = self.fixed_goal.copy()
+        else:
+            self.goal = self.np_random.uniform(GOAL_LOW_M, GOAL_HIGH_M)
+        self.arrangement = Arrangement(self.catalog, ())
+        self._achieved = np.zeros(3)
+        return self._observation(), {"action_mask": self.action_masks()}
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        index, values = int(action[0]), action[1]
+        if not 0 <= index < self.n_modules or not self.action_masks()[index]:
+            # A forbidden module ends the episode as a failed design (-1), as in ModularArm-v0.
+            refused = {"step_penalty": 0.0, "terminal": "full", "is_success": False, "invalid_action": True,
+                       "action_mask": np.zeros(self.n_modules, dtype=bool)}
+            return self._observation(), -1.0, True, False, refused
+        module = self.catalog.modules[index]
+        slot = Slot(index, clip_link_values(self.catalog, values)) if module.variables else Slot(index)
+        self.arrangement = Arrangement(self.catalog, (*self.arrangement.slots, slot))
+        penalty = -(self.weights.joints * (1 if module.is_actuator else 0)
+                    + self.weights.mass * module.mass_for(slot.values))
+        reward = penalty
+        info: dict[str, Any] = {"step_penalty": penalty, "terminal": "none", "slot_values": list(slot.values)}
+        terminated = False
+        if module.is_end_effector:
+            result = self.reach(self.arrangement, self.goal)
+            self._achieved = np.asarray(result.end_effector_m, dtype=float)
+            reward += 1.0 if result.reached else 0.0
+            terminated = True
+            info.update(terminal="end_effector", is_success=result.reached,
+                        position_error_m=result.position_error_m, end_effector_m=self._achieved.tolist())
+        else:
+            self._achieved = end_effector_position(self.arrangement)
+            if len(self.arrangement) >= self.max_modules:
+                reward -= 1.0
+                terminated = True
+                info.update(terminal="full", is_success=False)
+        info["action_mask"] = self.action_masks()
+        return self._observation(), float(reward), terminated, False, info
+
+    def reach(self, arrangement: Arrangement, goal: np.ndarray) -> ReachResult:
+        """reach(A, T) by PyBullet IK; goals provably beyond the arm's length skip IK (zero pose reported)."""
+        if float(np.linalg.norm(goal)) > max_reach_m(arrangement) + self.tolerance_m:
+            tip = end_effector_position(arrangement)
+            return ReachResult(False, float(np.linalg.norm(tip - goal)), {},
+                               (float(tip[0]), float(tip[1]), float(tip[2])), 0, 0, self.tolerance_m)
+        self.reach_checks += 1
+        return self.checker.check(arrangement, goal.tolist(), tolerance_m=self.tolerance_m,
+                                  rng=np.random.default_rng(0))
+
+    @property
+    def achieved_goal_m(self) -> np.ndarray:
+        """The tool position (3,) in m: the IK result once an end-effector ends the arm, else the zero pose."""
+        return self._achieved.copy()
+
+    def action_masks(self) -> np.ndarray:
+        """Boolean (n_modules,) mask of the modules allowed now."""
+        return hybrid_mask(self.catalog, self.indices, self.max_modules)
+
+    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray,
+                       info: Mapping[str, Any] | Sequence[Mapping[str, Any]] | np.ndarray) -> np.ndarray:
+        """Rewards (batch,) the steps would have given with `desired_goal` (m); vectorised for HER.
+
+        `info` is one info dict (applied to every row) or one per row. A single (3,) goal gives a 0-d array.
+        """
+        achieved = np.atleast_2d(np.asarray(achieved_goal, dtype=float))
+        desired = np.atleast_2d(np.asarray(desired_goal, dtype=float))
+        infos = [info] * len(achieved) if isinstance(info, Mapping) else list(info)
+        penalty = np.array([float(i["step_penalty"]) for i in infos])
+        kind = np.array([i["terminal"] for i in infos])
+        reached = np.linalg.norm(achieved - desired, axis=-1) < self.tolerance_m
+        reward = penalty + np.where(kind == "end_effector", reached.astype(float), 0.0) \
+            - np.where(kind == "full", 1.0, 0.0)
+        if np.ndim(achieved_goal) == 1:
+            return np.asarray(reward[0], dtype=np.float64)
+        return reward.astype(np.float64)
+
+    def state_vector(self) -> np.ndarray:
+        """The goal-free observation: one-hot arrangement then per-slot design variables (float32)."""
+        return np.concatenate([encode(self.indices, self.n_modules, self.max_modules),
+                               encode_variables(self.arrangement, self.max_modules)])
+
+    def _observation(self) -> Any:
+        state = self.state_vector()
+        goal = self.goal.astype(np.float32)
+        if self.goal_conditioned:
+            return {"observation": state, "achieved_goal": self._achieved.astype(np.float32), "desired_goal": goal}
+        return np.concatenate([state, goal])

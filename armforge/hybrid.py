@@ -1,0 +1,542 @@
+"""The hybrid designer: a DQN picks the next module or the link group, a SAC sets the link's
+(extension, twist), both trained together on the real IK task (HybridArm-v0) with HER.
+
+This is parameterised-action RL (the shape of P-DQN): the DQN has one output per catalog module;
+its output for the continuous link is the value of "a link, shaped the way the SAC actor would
+shape it". The update rules (docs/ALGORITHMS.md, H1-H5), for a batch of transitions
+(s, k, u, r, s', d) with a one-step bootstrap shared by both learners:
+
+- y = r + gamma (1 - d) min(1, Qbar(s', k*)),  k* = argmax over valid k of Q(s', k)   (H1, double DQN)
+- DQN, discrete k:   minimise huber(Q(s, k) - y)                                  (H2)
+- DQN, link output:  minimise huber(Q(s, L) - min_i Qbar_c,i(s, tanh(mu(s))))     (H3, where L is valid)
+- SAC critics, on link transitions: minimise sum_i (Q_c,i(s, u) - y)^2            (H4)
+- SAC actor and temperature, where L is valid: the usual SAC objectives            (H5)
+
+Read top to bottom: config, networks, the policy object used by `armforge.design`, the learner,
+then `train_hybrid` (the contract of armforge/training.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from armforge.arrangement import Arrangement, Slot
+from armforge.catalog import Catalog, load_catalog
+from armforge.dqn import masked
+from armforge.envs.hybrid import SLOT_VARIABLES, HybridArmEnv, clip_link_values, encode_variables, hybrid_mask
+from armforge.envs.link_design import continuous_link
+from armforge.envs.modular import VALIDATION_GOALS_M, encode
+from armforge.errors import PolicyError
+from armforge.objective import Weights
+from armforge.reach import DEFAULT_TOLERANCE_M, IKSettings, ReachChecker
+from armforge.replay import ReplayBuffer, Step, hindsight_goal, step_rewards
+from armforge.sac import (
+    Actor,
+    Inputs,
+    SACConfig,
+    SACLearner,
+    VariableEncoder,
+    check_resumable,
+    load_optimizer_state,
+    mlp,
+    optimizer_state,
+    seeded_torch,
+    single_thread,
+    to_bounds,
+)
+from armforge.training import (
+    CHECKPOINT_NAME,
+    METRICS_NAME,
+    POLICY_NAME,
+    Callback,
+    MetricsLog,
+    PolicyArtifact,
+    Progress,
+    RecentStats,
+    Timer,
+    TrainResult,
+    load_checkpoint,
+    make_config,
+    numpy_rng_state,
+    policy_metadata,
+    require,
+    restore_numpy_rng,
+    save_checkpoint,
+    save_policy,
+)
+
+ALGORITHM = "hybrid"
+
+# --- config ------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class HybridConfig:
+    """Hyperparameters of the joint DQN + SAC designer; validated on construction."""
+
+    hidden: tuple[int, ...] = (128, 128)
+    """Widths of the hidden ReLU layers of the DQN, the actor and each critic."""
+    feature_size: int = 8
+    """Features per slot after its module type's pre-processing layer (paper III-A)."""
+    dqn_lr: float = 1e-3
+    """Adam learning rate of the DQN."""
+    actor_lr: float = 1e-3
+    """Adam learning rate of the SAC actor."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the SAC critics."""
+    alpha_lr: float = 1e-3
+    """Adam learning rate of log(alpha)."""
+    initial_alpha: float = 0.05
+    """SAC entropy temperature at the start."""
+    target_entropy_per_dim: float = -1.0
+    """SAC target entropy per link variable, in nats of the squashed unit action."""
+    log_std_min: float = -5.0
+    """Lower clamp of the actor's log standard deviation."""
+    log_std_max: float = 1.0
+    """Upper clamp of the actor's log standard deviation."""
+    gamma: float = 1.0
+    """Discount; episodes are at most max_modules steps (the paper's 1)."""
+    tau: float = 0.01
+    """Polyak factor of the SAC critic targets."""
+    target_update_every: int = 200
+    """Gradient steps between hard copies of the DQN into its target."""
+    batch_size: int = 128
+    """Transitions per gradient step."""
+    buffer_size: int = 100_000
+    """Replay capacity in transitions (HER copies included)."""
+    learning_starts: int = 256
+    """Transitions stored before the first gradient step."""
+    train_every: int = 2
+    """Environment steps between gradient steps."""
+    max_grad_norm: float = 10.0
+    """Gradient-norm clip of the DQN."""
+    temperature_start: float = 0.5
+    """Boltzmann temperature of the module choice at episode 0."""
+    temperature_min: float = 0.01
+    """Boltzmann temperature floor."""
+    temperature_decay: float = 1000.0
+    """Decay constant of the temperature, in episodes."""
+    random_episodes: int = 500
+    """Initial episodes with uniform modules and uniform link variables (the SAC's first K steps)."""
+    her: bool = True
+    """Store failed episodes again with the achieved end-effector position as goal."""
+    validate_every: int = 50
+    """Episodes between greedy validations on the paper's five goals."""
+    checkpoint_every: int = 250
+    """Episodes between checkpoints (one is always written at the end)."""
+    tolerance_m: float = DEFAULT_TOLERANCE_M
+    """Reach tolerance eps_p in m."""
+    ik_restarts: int = 2
+    """Random IK restarts per reach check during training (designs are re-verified with the default)."""
+    ik_rounds: int = 6
+    """IK + reset rounds per start during training."""
+    stats_window: int = 100
+    """Episodes over which Progress reports mean reward and success rate."""
+
+    def __post_init__(self) -> None:
+        require(len(self.hidden) >= 1 and all(8 <= h <= 2048 for h in self.hidden),
+                "hidden must list 1+ layer widths in [8, 2048]")
+        require(1 <= self.feature_size <= 256, "feature_size must lie in [1, 256]")
+        require(0 < self.dqn_lr <= 1, "dqn_lr must lie in (0, 1]")
+        require(0 < self.gamma <= 1, "gamma must lie in (0, 1]")
+        require(self.target_update_every >= 1, "target_update_every must be at least 1")
+        require(self.learning_starts >= 1, "learning_starts must be at least 1")
+        require(self.train_every >= 1, "train_every must be at least 1")
+        require(self.max_grad_norm > 0, "max_grad_norm must be positive")
+        require(0 < self.temperature_min <= self.temperature_start,
+                "temperatures must satisfy 0 < temperature_min <= temperature_start")
+        require(self.temperature_decay > 0, "temperature_decay must be positive (episodes)")
+        require(self.random_episodes >= 0, "random_episodes must not be negative")
+        require(self.validate_every >= 1 and self.checkpoint_every >= 1 and self.stats_window >= 1,
+                "validate_every, checkpoint_every and stats_window must be at least 1")
+        require(0 < self.tolerance_m <= 0.5, "tolerance_m must be in (0, 0.5] m")
+        require(0 <= self.ik_restarts <= 100 and 1 <= self.ik_rounds <= 100,
+                "ik_restarts must be in [0, 100] and ik_rounds in [1, 100]")
+        self.sac()  # the SAC fields are checked by SACConfig
+
+    def sac(self) -> SACConfig:
+        """The SAC settings inside this config, as the SAC learner takes them."""
+        return SACConfig(hidden=self.hidden, feature_size=self.feature_size, actor_lr=self.actor_lr,
+                         critic_lr=self.critic_lr, alpha_lr=self.alpha_lr, initial_alpha=self.initial_alpha,
+                         target_entropy_per_dim=self.target_entropy_per_dim, gamma=self.gamma, tau=self.tau,
+                         batch_size=self.batch_size, buffer_size=self.buffer_size,
+                         log_std_min=self.log_std_min, log_std_max=self.log_std_max)
+
+    def temperature(self, episode: int) -> float:
+        """Boltzmann temperature at an episode index (0-based)."""
+        return self.temperature_min + (self.temperature_start - self.temperature_min) * float(
+            np.exp(-episode / self.temperature_decay))
+
+
+# --- networks ----------------------------------------------------------------------------------------
+
+
+class HybridQNet(nn.Module):
+    """DQN over catalog modules (Fig. 1A) whose input also carries the processed design variables."""
+
+    def __init__(self, context_dim: int, encoder: VariableEncoder, hidden: Sequence[int], n_actions: int) -> None:
+        super().__init__()
+        self.encoder = encoder
+        self.body = mlp([context_dim + encoder.out_dim, *hidden, n_actions])
+
+    def forward(self, x: Inputs) -> torch.Tensor:
+        """Q-values (B, n_modules)."""
+        return self.body(torch.cat([x.context, self.encoder(x.variables, x.types)], dim=1))  # type: ignore[no-any-return]
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Sizes of one catalog's hybrid state: slots, modules, and the continuous link's index."""
+
+    max_modules: int
+    n_modules: int
+    link_index: int
+
+    @property
+    def context_dim(self) -> int:
+        return self.max_modules * self.n_modules + 3
+
+    @property
+    def state_dim(self) -> int:
+        return self.max_modules * (self.n_modules + SLOT_VARIABLES)
+
+    def inputs(self, state: Any, goal: Any) -> Inputs:
+        """Network inputs from goal-free states (B, state_dim) and goals (B, 3) in m (arrays or tensors)."""
+        s = torch.as_tensor(state, dtype=torch.float32).reshape(-1, self.state_dim)
+        g = torch.as_tensor(goal, dtype=torch.float32).reshape(-1, 3)
+        width = self.max_modules * self.n_modules
+        onehot = s[:, :width]
+        variables = s[:, width:].reshape(-1, self.max_modules, SLOT_VARIABLES)
+        types = onehot.reshape(-1, self.max_modules, self.n_modules)[:, :, self.link_index:self.link_index + 1]
+        return Inputs(torch.cat([onehot, g], dim=1), variables, types)
+
+
+def new_networks(cfg: HybridConfig, layout: Layout, seed: int) -> tuple[HybridQNet, SACLearner]:
+    """A fresh DQN and SAC learner, initialised from `seed` without touching the global torch RNG."""
+    with seeded_torch(seed):
+        encoder = VariableEncoder((SLOT_VARIABLES,), layout.max_modules, cfg.feature_size)
+        q_net = HybridQNet(layout.context_dim, encoder, cfg.hidden, layout.n_modules)
+    sac = SACLearner(cfg.sac(), context_dim=layout.context_dim, var_dims=(SLOT_VARIABLES,),
+                     slots=layout.max_modules, action_dim=2, seed=seed + 1)
+    return q_net, sac
+
+
+def subset(x: Inputs, rows: torch.Tensor) -> Inputs:
+    return Inputs(x.context[rows], x.variables[rows], x.types[rows])
+
+
+# --- the policy ---------------------------------------------------------------------------------------
+
+
+class HybridPolicy:
+    """A trained hybrid designer bound to its catalog: `greedy(goal, weights) -> Arrangement`."""
+
+    def __init__(self, q_net: HybridQNet, actor: Actor, catalog: Catalog, *, max_modules: int | None = None,
+                 weights: Weights | None = None) -> None:
+        self.q_net = q_net.eval()
+        self.actor = actor.eval()
+        self.catalog = catalog
+        self.max_modules = max_modules or catalog.max_modules
+        self.weights = weights or Weights()
+        """The weights the policy was trained for; its choices do not depend on other weights."""
+        link_index, link = continuous_link(catalog)
+        self.layout = Layout(self.max_modules, len(catalog), link_index)
+        bounds = np.array(link.variable_bounds)
+        self.low, self.high = bounds[:, 0], bounds[:, 1]
+
+    @classmethod
+    def from_artifact(cls, artifact: PolicyArtifact, catalog: Catalog | None = None) -> HybridPolicy:
+        """The policy stored in a verified artifact; PolicyError if its networks do not fit."""
+        meta = artifact.metadata
+        catalog = catalog or load_catalog(meta["catalog"])
+        hp = dict(meta["hyperparameters"])
+        hp["hidden"] = tuple(hp["hidden"])
+        try:
+            cfg = HybridConfig(**hp)
+        except TypeError as exc:
+            raise PolicyError(f"{artifact.path}: hybrid hyperparameters do not match this armforge ({exc})") from None
+        max_modules = int(meta.get("max_modules", catalog.max_modules))
+        layout = Layout(max_modules, len(catalog), continuous_link(catalog)[0])
+        q_net, sac = new_networks(cfg, layout, 0)
+        try:
+            q_net.load_state_dict(artifact.state_dicts["q_net"])
+            sac.actor.load_state_dict(artifact.state_dicts["actor"])
+        except (KeyError, RuntimeError) as exc:
+            raise PolicyError(f"{artifact.path}: the hybrid networks do not fit catalog {catalog.name!r} "
+                              f"({str(exc).splitlines()[0]})") from None
+        w = meta.get("weights", {})
+        return cls(q_net, sac.actor, catalog, max_modules=max_modules,
+                   weights=Weights(float(w.get("joints", 0.025)), float(w.get("mass", 0.1))))
+
+    def q_values(self, arrangement: Arrangement, goal: Sequence[float]) -> tuple[np.ndarray, tuple[float, float]]:
+        """(Q-values (n_modules,) with invalid modules at -inf, the link (extension m, twist rad) the actor picks)."""
+        env_state = _state_vector(self.catalog, arrangement, self.max_modules)
+        x = self.layout.inputs(env_state, np.asarray(goal, dtype=np.float32))
+        with torch.no_grad():
+            q = self.q_net(x)[0].double().numpy()
+            u = self.actor.greedy(x)[0].double().numpy()
+        mask = hybrid_mask(self.catalog, [s.index for s in arrangement.slots], self.max_modules)
+        values = clip_link_values(self.catalog, to_bounds(u, self.low, self.high))
+        return np.where(mask, q, -np.inf), values
+
+    def greedy(self, goal: Sequence[float], weights: Weights | None = None, *, finish: bool = True) -> Arrangement:
+        """The arrangement built by always taking the best valid module (links shaped by the actor).
+
+        `weights` is accepted for the designer interface; the policy was trained for `self.weights`.
+        With `finish`, the last free slot may only take an end-effector.
+        """
+        del weights
+        arrangement = Arrangement(self.catalog, ())
+        ends = np.array([m.is_end_effector for m in self.catalog.modules])
+        while True:
+            q, link_values = self.q_values(arrangement, goal)
+            if finish and len(arrangement) == self.max_modules - 1 and np.any(np.isfinite(q) & ends):
+                q = np.where(ends, q, -np.inf)
+            if not np.any(np.isfinite(q)):
+                break
+            k = int(np.argmax(q))
+            slot = Slot(k, link_values) if k == self.layout.link_index else Slot(k)
+            arrangement = Arrangement(self.catalog, (*arrangement.slots, slot))
+            if self.catalog.modules[k].is_end_effector:
+                break
+        return arrangement
+
+
+def _state_vector(catalog: Catalog, arrangement: Arrangement, max_modules: int) -> np.ndarray:
+    return np.concatenate([encode([s.index for s in arrangement.slots], len(catalog), max_modules),
+                           encode_variables(arrangement, max_modules)])
+
+
+# --- the learner --------------------------------------------------------------------------------------
+
+
+class _Learner:
+    """The DQN, its target, the SAC learner, and the shared replay; `update` is one joint step (H1-H5)."""
+
+    def __init__(self, cfg: HybridConfig, layout: Layout, seed: int, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.layout = layout
+        self.q_net, self.sac = new_networks(cfg, layout, seed)
+        self.q_target, _ = new_networks(cfg, layout, seed)
+        self.q_target.load_state_dict(self.q_net.state_dict())
+        self.q_target.requires_grad_(False)
+        self.q_opt = torch.optim.Adam(self.q_net.parameters(), lr=cfg.dqn_lr)
+        n = layout.n_modules
+        self.buffer = ReplayBuffer(cfg.buffer_size, {
+            "state": ((layout.state_dim,), np.float32), "goal": ((3,), np.float32), "action": ((), np.int64),
+            "u": ((2,), np.float32), "reward": ((), np.float32), "next_state": ((layout.state_dim,), np.float32),
+            "done": ((), np.float32), "mask": ((n,), np.bool_), "next_mask": ((n,), np.bool_)}, rng)
+        self.gradient_steps = 0
+        self.losses = {"dqn_loss": 0.0, "critic_loss": 0.0, "actor_loss": 0.0, "alpha": self.sac.alpha}
+
+    def update(self, generator: torch.Generator) -> None:
+        cfg, link = self.cfg, self.layout.link_index
+        batch = {k: torch.from_numpy(v) for k, v in self.buffer.sample(cfg.batch_size).items()}
+        x = self.layout.inputs(batch["state"], batch["goal"])
+        x_next = self.layout.inputs(batch["next_state"], batch["goal"])
+        with torch.no_grad():
+            safe = batch["next_mask"].clone()
+            safe[:, 0] |= ~safe.any(dim=1)  # terminal rows: any finite column; (1 - done) zeroes them
+            choice = masked(self.q_net(x_next), safe).argmax(dim=1, keepdim=True)
+            # No return exceeds the reach reward: clipping at 1 stops the max over modules inflating values.
+            next_value = self.q_target(x_next).gather(1, choice).squeeze(1).clamp(max=1.0)
+            target = batch["reward"] + cfg.gamma * (1.0 - batch["done"]) * next_value         # H1
+            link_value = self.sac.critic_target.min_q(x, self.sac.actor.greedy(x))          # H3 target
+        is_link = batch["action"] == link
+        link_valid = batch["mask"][:, link]
+        q_all = self.q_net(x)
+        q_taken = q_all.gather(1, batch["action"].unsqueeze(1)).squeeze(1)
+        loss = torch.zeros(())
+        if bool((~is_link).any()):
+            loss = loss + nn.functional.smooth_l1_loss(q_taken[~is_link], target[~is_link])   # H2
+        if bool(link_valid.any()):
+            loss = loss + nn.functional.smooth_l1_loss(q_all[link_valid, link], link_value[link_valid])  # H3
+        self.q_opt.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.q_net.parameters(), cfg.max_grad_norm)
+        self.q_opt.step()
+        self.losses["dqn_loss"] = float(loss.detach())
+        if bool(is_link.any()):
+            self.losses["critic_loss"] = self.sac.update_critic(subset(x, is_link), batch["u"][is_link],
+                                                                target[is_link])                # H4
+        if bool(link_valid.any()):
+            self.losses["actor_loss"], self.losses["alpha"] = self.sac.update_actor(
+                subset(x, link_valid), generator)                                              # H5
+        self.sac.update_targets()
+        self.gradient_steps += 1
+        if self.gradient_steps % cfg.target_update_every == 0:
+            self.q_target.load_state_dict(self.q_net.state_dict())
+
+    def state(self) -> dict[str, Any]:
+        return {"q_net": self.q_net.state_dict(), "q_target": self.q_target.state_dict(),
+                "q_opt": optimizer_state(self.q_opt), "sac": self.sac.state(), "buffer": self.buffer.state(),
+                "gradient_steps": self.gradient_steps, "losses": dict(self.losses)}
+
+    def load(self, state: dict[str, Any]) -> None:
+        self.q_net.load_state_dict(state["q_net"])
+        self.q_target.load_state_dict(state["q_target"])
+        load_optimizer_state(self.q_opt, state["q_opt"])
+        self.sac.load(state["sac"])
+        self.buffer.load_state(state["buffer"])
+        self.gradient_steps = int(state["gradient_steps"])
+        self.losses = {k: float(v) for k, v in state["losses"].items()}
+
+
+def _validate(policy: HybridPolicy, env: HybridArmEnv, weights: Weights) -> list[dict[str, Any]]:
+    """Greedy rollouts (no finishing help, as in the paper) on the five validation goals."""
+    records = []
+    for goal in VALIDATION_GOALS_M:
+        arrangement = policy.greedy(goal, finish=False)
+        complete = arrangement.is_complete
+        reached = complete and env.reach(arrangement, np.asarray(goal)).reached
+        objective = (1.0 if reached else 0.0) - weights.cost(arrangement) - (0.0 if complete else 1.0)
+        records.append({"goal_m": list(goal), "arrangement": arrangement.names,
+                        "modules": arrangement.to_json()["modules"], "reached": bool(reached),
+                        "objective": objective, "mass_kg": arrangement.mass_kg})
+    return records
+
+
+# --- training -----------------------------------------------------------------------------------------
+
+
+def train_hybrid(*, catalog: str, episodes: int, seed: int, weights: Weights,
+                 hyperparameters: dict[str, Any] | None, out_dir: Path, callback: Callback | None = None,
+                 resume: bool = False, command: str | None = None,
+                 goal: Sequence[float] | None = None) -> TrainResult:
+    """Train the DQN and the SAC together on HybridArm-v0 (contract: armforge/training.py).
+
+    `goal` (m) fixes every episode's goal; by default goals are uniform in the paper's box.
+    """
+    with single_thread():
+        return _train(catalog=catalog, episodes=episodes, seed=seed, weights=weights,
+                      hyperparameters=hyperparameters, out_dir=out_dir, callback=callback, resume=resume,
+                      command=command, goal=goal)
+
+
+def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperparameters: dict[str, Any] | None,
+           out_dir: Path, callback: Callback | None, resume: bool, command: str | None,
+           goal: Sequence[float] | None) -> TrainResult:
+    cfg = make_config(HybridConfig, hyperparameters)
+    cat = load_catalog(catalog)
+    rng = np.random.default_rng(seed)
+    generator = torch.Generator().manual_seed(seed)
+    checker = ReachChecker(settings=IKSettings(rounds=cfg.ik_rounds, restarts=cfg.ik_restarts))
+    env = HybridArmEnv(cat, weights=weights, checker=checker, tolerance_m=cfg.tolerance_m, goal=goal)
+    env.reset(seed=seed)
+    layout = Layout(env.max_modules, env.n_modules, env.link_index)
+    learner = _Learner(cfg, layout, seed, rng)
+    policy = HybridPolicy(learner.q_net, learner.sac.actor, cat, max_modules=env.max_modules, weights=weights)
+    stats = RecentStats(cfg.stats_window)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    checkpoint_path, metrics_path = out_dir / CHECKPOINT_NAME, out_dir / METRICS_NAME
+    episode, total_steps = 0, 0
+    validation: list[dict[str, Any]] | None = None
+    if resume:
+        state = load_checkpoint(checkpoint_path)
+        check_resumable(state, ALGORITHM, cfg, seed)
+        learner.load(state["learner"])
+        restore_numpy_rng(rng, state["rng"])
+        restore_numpy_rng(env.np_random, state["env_rng"])
+        generator.set_state(state["torch_rng"])
+        stats.load(state["stats"])
+        episode, total_steps, validation = int(state["episode"]), int(state["total_steps"]), state["validation"]
+    metrics = MetricsLog(metrics_path, resume_from_episode=episode if resume else None)
+
+    def checkpoint() -> None:
+        metrics.flush()
+        save_checkpoint(checkpoint_path, {
+            "algorithm": ALGORITHM, "config": asdict(cfg), "seed": seed, "catalog_sha256": cat.sha256,
+            "episode": episode, "total_steps": total_steps, "learner": learner.state(),
+            "rng": numpy_rng_state(rng), "env_rng": numpy_rng_state(env.np_random),
+            "torch_rng": generator.get_state(), "stats": stats.state(), "validation": validation})
+
+    timer = Timer()
+    stopped = False
+    width = layout.state_dim
+    while episode < episodes:
+        obs, info = env.reset()
+        temperature = cfg.temperature(episode)
+        steps: list[Step] = []
+        us: list[np.ndarray] = []
+        episode_return, done = 0.0, False
+        while not done:
+            mask = info["action_mask"]
+            valid = np.flatnonzero(mask)
+            x = layout.inputs(obs[:width], obs[width:])
+            if episode < cfg.random_episodes:
+                k = int(rng.choice(valid))
+                u = rng.uniform(-1.0, 1.0, 2)
+            else:
+                with torch.no_grad():
+                    q = learner.q_net(x)[0].double().numpy()[valid]
+                    u = learner.sac.actor.sample(x, generator)[0][0].double().numpy()
+                probs = np.exp((q - q.max()) / temperature)
+                k = int(valid[rng.choice(len(valid), p=probs / probs.sum())])
+            if k != layout.link_index:
+                u = np.zeros(2)
+            values = to_bounds(u, env.variable_low, env.variable_high)
+            next_obs, reward, done, _, info = env.step((k, values.astype(np.float32)))
+            learner.buffer.add(state=obs[:width], goal=obs[width:], action=k, u=u, reward=reward,
+                               next_state=next_obs[:width], done=float(done), mask=mask,
+                               next_mask=info["action_mask"])
+            steps.append(Step(obs[:width], k, info["step_penalty"], next_obs[:width], done, info["terminal"],
+                              info["action_mask"]))
+            us.append(np.concatenate([u, mask.astype(np.float64)]))
+            episode_return += float(reward)
+            obs = next_obs
+            total_steps += 1
+            if len(learner.buffer) >= cfg.learning_starts and total_steps % cfg.train_every == 0:
+                learner.update(generator)
+        success = bool(info.get("is_success", False))
+        if cfg.her:
+            achieved = env.achieved_goal_m if info["terminal"] == "end_effector" else None
+            her_goal = hindsight_goal(steps, achieved, success)
+            if her_goal is not None:
+                rewards = step_rewards(steps, her_goal, her_goal, cfg.tolerance_m)
+                for step, r, extra in zip(steps, rewards, us, strict=True):
+                    learner.buffer.add(state=step.state, goal=her_goal, action=step.action, u=extra[:2], reward=r,
+                                       next_state=step.next_state, done=float(step.done),
+                                       mask=extra[2:] > 0.5, next_mask=step.next_mask)
+        episode += 1
+        timer.tick()
+        stats.add(episode_return, success)
+        metrics.write({"episode": episode, "return": episode_return, "success": success, "length": len(steps),
+                       "temperature": temperature, "goal_m": env.goal.tolist(),
+                       "arrangement": env.arrangement.to_json()["modules"]})
+        if episode % cfg.validate_every == 0 or episode == episodes:
+            validation = _validate(policy, env, weights)
+            metrics.write({"episode": episode, "validation": validation})
+        progress = Progress(
+            algorithm=ALGORITHM, episode=episode, total_episodes=episodes, mean_reward=stats.mean_reward,
+            success_rate=stats.success_rate, episodes_per_s=timer.rate, elapsed_s=timer.elapsed_s,
+            validation_success=_success(validation), validation=validation,
+            extra={"temperature": temperature, **learner.losses})
+        if episode % cfg.checkpoint_every == 0:
+            checkpoint()
+        if callback is not None and callback(progress) is False:
+            stopped = episode < episodes
+            break
+    checkpoint()
+    metrics.close()
+    checker.close()
+    summary = {"episodes": episode, "reach_checks": env.reach_checks, "mean_reward_last_100": stats.mean_reward,
+               "success_rate_last_100": stats.success_rate, "episodes_per_s": timer.rate,
+               "validation": validation, "validation_success": _success(validation)}
+    meta = policy_metadata(algorithm=ALGORITHM, catalog=cat, hyperparameters=cfg, weights=weights, seed=seed,
+                           episodes=episode, metrics=summary, command=command,
+                           extra={"max_modules": env.max_modules, "tolerance_m": cfg.tolerance_m,
+                                  "environment": "armforge/HybridArm-v0"})
+    policy_path = save_policy(out_dir / POLICY_NAME, {"q_net": learner.q_net.state_dict(),
+                                                      "actor": learner.sac.actor.state_dict()}, meta)
+    return TrainResult(ALGORITHM, policy_path, checkpoint_path, metrics_path, episode, stopped, summary)
+
+
+def _success(validation: list[dict[str, Any]] | None) -> float | None:
+    return None if not validation else float(np.mean([bool(r["reached"]) for r in validation]))
