@@ -47,7 +47,13 @@ def _dqn_factory(artifact: PolicyArtifact, catalog: Catalog | None) -> Designer:
     return DQNPolicy.from_artifact(artifact, catalog)
 
 
-POLICY_TYPES: dict[str, PolicyFactory] = {"dqn": _dqn_factory}
+def _hybrid_factory(artifact: PolicyArtifact, catalog: Catalog | None) -> Designer:
+    from armforge.hybrid import HybridPolicy
+
+    return HybridPolicy.from_artifact(artifact, catalog)
+
+
+POLICY_TYPES: dict[str, PolicyFactory] = {"dqn": _dqn_factory, "hybrid": _hybrid_factory}
 """metadata["algorithm"] -> factory building a Designer from a verified artifact."""
 
 
