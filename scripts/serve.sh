@@ -16,10 +16,14 @@ if [ -z "${API_KEY:-}" ]; then
 fi
 "$PY" -m app.cli migrate
 "$PY" -m worker.register_defaults
+# Two workers: designs + training, and pictures on their own, so a design never waits behind a render.
 "$PY" -m celery -A worker.celery_app worker -Q designs,training --concurrency "${WORKER_CONCURRENCY:-2}" \
-  --loglevel "${LOG_LEVEL:-INFO}" -n "armforge@%h" &
-worker=$!
-trap 'kill -TERM "$worker" 2>/dev/null; wait "$worker" 2>/dev/null' EXIT
+  --loglevel "${LOG_LEVEL:-INFO}" -n "designs@%h" &
+designs=$!
+"$PY" -m celery -A worker.celery_app worker -Q renders --concurrency "${RENDER_CONCURRENCY:-1}" \
+  --loglevel "${LOG_LEVEL:-INFO}" -n "renders@%h" &
+renders=$!
+trap 'kill -TERM "$designs" "$renders" 2>/dev/null; wait "$designs" "$renders" 2>/dev/null' EXIT
 trap 'exit 0' INT TERM
 echo "armforge: http://${HOST:-127.0.0.1}:${PORT:-8000}/ (API docs at /docs); API key in $DATA_DIR/api-key"
 "$PY" -m uvicorn --factory app.main:create_app --host "${HOST:-127.0.0.1}" --port "${PORT:-8000}" \

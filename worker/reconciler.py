@@ -20,7 +20,7 @@ from sqlalchemy import select, update
 
 from app.core.config import Settings
 from app.core.db import session_scope
-from app.core.queue import DESIGN_TASK, TRAIN_TASK, BrokerUnavailable, enqueue
+from app.core.queue import DESIGN_TASK, RENDER_TASK, TRAIN_TASK, BrokerUnavailable, enqueue
 from app.models import Design, TrainingJob, utcnow
 from worker.lease import JobModel
 
@@ -31,7 +31,7 @@ TASKS: list[tuple[JobModel, str]] = [(Design, DESIGN_TASK), (TrainingJob, TRAIN_
 
 def reconcile_once(settings: Settings, celery_app: Celery) -> dict[str, int]:
     """One pass over both job tables; returns counts of re-queued, re-sent, failed and cancelled jobs."""
-    counts = {"requeued": 0, "resent": 0, "failed": 0, "cancelled": 0}
+    counts = {"requeued": 0, "resent": 0, "failed": 0, "cancelled": 0, "renders": 0}
     now = utcnow()
     stale_before = now - dt.timedelta(seconds=settings.stale_after_s)
     resend_before = now - dt.timedelta(seconds=settings.requeue_after_s)
@@ -68,6 +68,21 @@ def reconcile_once(settings: Settings, celery_app: Celery) -> dict[str, int]:
                 enqueue(celery_app, task, job_id)
             except BrokerUnavailable as exc:  # next pass tries again (enqueued_at ages)
                 log.warning("reconciler could not re-send %s %s: %s", task, job_id, exc)
+    renders: list[int] = []
+    with session_scope(settings) as session:  # succeeded designs whose picture was never drawn
+        for design_id in list(session.scalars(select(Design.id).where(
+                Design.status == "succeeded", Design.image_status == "pending",
+                Design.enqueued_at < resend_before).limit(500))):
+            if session.execute(update(Design).where(Design.id == design_id, Design.image_status == "pending",
+                                                    Design.enqueued_at < resend_before)
+                               .values(enqueued_at=now)).rowcount:
+                renders.append(design_id)
+    for design_id in renders:
+        try:
+            enqueue(celery_app, RENDER_TASK, design_id)
+            counts["renders"] += 1
+        except BrokerUnavailable as exc:
+            log.warning("reconciler could not re-send render %s: %s", design_id, exc)
     if any(counts.values()):
         log.info("reconciler: %s", counts)
     return counts

@@ -13,11 +13,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-from celery import Task
+from celery import Celery, Task
+from sqlalchemy import update
 
 from app.core.config import Settings, get_settings
 from app.core.db import session_scope
-from app.core.queue import DESIGN_TASK, TRAIN_TASK
+from app.core.queue import DESIGN_TASK, RENDER_TASK, TRAIN_TASK, BrokerUnavailable, enqueue, make_celery
 from app.models import Design, PolicyVersion, TrainingJob, utcnow
 from app.services.registry import ArtifactCorrupt, artifact_path, register_version
 from worker.celery_app import celery_app
@@ -40,6 +41,19 @@ def warm_up() -> None:
             importlib.import_module(module)
     except Exception:  # the task will report the real error
         log.warning("warm-up import failed", exc_info=True)
+
+
+_senders: dict[tuple[str, str], Celery] = {}
+
+
+def _sender(settings: Settings) -> Celery:
+    """A Celery app publishing to the settings' broker (the worker's own app for its own settings)."""
+    if settings is get_settings():
+        return celery_app
+    key = (settings.celery_broker_url, str(settings.broker_dir))
+    if key not in _senders:
+        _senders[key] = make_celery(settings)
+    return _senders[key]
 
 
 def _reason(exc: BaseException) -> str:
@@ -96,28 +110,41 @@ def run_design(settings: Settings, design_id: int) -> str:
         urdf = result.pop("urdf")
         result["policy_used"] = version_label or result.get("policy")
         if not finish(settings, Design, design_id, owner, "succeeded", result=result,
-                      reached=bool(result["reached"]), urdf=urdf):
+                      reached=bool(result["reached"]), urdf=urdf, enqueued_at=utcnow()):
             return "lease lost"
-        render_design_image(settings, design_id, urdf=urdf, angles=result["ik_solution"], goal=goal)
+    try:
+        enqueue(_sender(settings), RENDER_TASK, design_id)
+    except BrokerUnavailable:  # the reconciler re-sends renders still pending
+        log.warning("could not queue the render of design %s", design_id, exc_info=True)
     return "succeeded"
 
 
-def render_design_image(settings: Settings, design_id: int, *, urdf: str, angles: dict[str, float],
-                        goal: list[float]) -> None:
-    """Draw the design's PNG and thumbnail and store them (image_status ready, or failed with the reason)."""
-    from armforge.render import render_images
+@celery_app.task(name=RENDER_TASK, bind=True, acks_late=True, reject_on_worker_lost=True, ignore_result=True)
+def render_task(self: Task, design_id: int) -> str:
+    """Draw a succeeded design's PNG and thumbnail (idempotent: a drawn design is skipped)."""
+    return render_design_image(get_settings(), design_id)
 
+
+def render_design_image(settings: Settings, design_id: int) -> str:
+    """Draw the design's PNG and thumbnail and store them (image_status ready, or failed with the reason)."""
+    with session_scope(settings) as session:
+        row = session.get(Design, design_id)
+        if row is None or row.status != "succeeded" or row.image_status != "pending" or not row.result:
+            return "skipped"
+        urdf, angles, goal = row.urdf or "", dict(row.result["ik_solution"]), list(row.goal_m)
     try:
+        from armforge.render import render_images
+
         rendering = render_images(urdf, angles, goal)
         values: dict[str, Any] = {"image_status": "ready", "image_png": rendering.png,
                                   "thumbnail_png": rendering.thumbnail_png}
     except Exception as exc:
         log.warning("rendering design %s failed", design_id, exc_info=True)
         values = {"image_status": "failed", "image_error": _reason(exc)}
-    from sqlalchemy import update
-
     with session_scope(settings) as session:
-        session.execute(update(Design).where(Design.id == design_id).values(**values))
+        session.execute(update(Design).where(Design.id == design_id, Design.image_status == "pending")
+                        .values(**values))
+    return str(values["image_status"])
 
 
 # --- training --------------------------------------------------------------------------------------

@@ -24,9 +24,9 @@ def get_settings_dep(request: Request) -> Settings:
 SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
 
 
-def get_session(settings: SettingsDep) -> Iterator[Session]:
-    """One session per request; rolled back if the route raised before committing."""
-    session = session_factory(settings)()
+def get_session(request: Request, settings: SettingsDep) -> Iterator[Session]:
+    """One session per request (read-only for GET); rolled back if the route raised before committing."""
+    session = session_factory(settings, readonly=request.method in ("GET", "HEAD"))()
     try:
         yield session
     finally:

@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.config import Settings
 
 _engines: dict[str, Engine] = {}
+READONLY_OPTION = "armforge_readonly"
 _lock = threading.Lock()
 
 
@@ -32,9 +33,11 @@ def _sqlite_pragmas(busy_timeout_ms: int) -> Any:
 
 
 def _sqlite_begin(conn: Any) -> None:
-    # Every transaction takes the write lock up front: a deferred transaction that later writes can
-    # fail with "database is locked" at once, without waiting for the busy timeout.
-    conn.exec_driver_sql("BEGIN IMMEDIATE")
+    # Write transactions take the lock up front: a deferred transaction that later writes can fail
+    # with "database is locked" at once, without waiting for the busy timeout. Read-only sessions
+    # (GET requests) begin deferred and read a WAL snapshot without blocking anyone.
+    readonly = conn.get_execution_options().get(READONLY_OPTION, False)
+    conn.exec_driver_sql("BEGIN" if readonly else "BEGIN IMMEDIATE")
 
 
 def make_engine(settings: Settings) -> Engine:
@@ -77,8 +80,12 @@ def forget_engines() -> None:
         _engines.clear()
 
 
-def session_factory(settings: Settings) -> sessionmaker[Session]:
-    return sessionmaker(bind=get_engine(settings), expire_on_commit=False)
+def session_factory(settings: Settings, *, readonly: bool = False) -> sessionmaker[Session]:
+    """Sessions on the settings' engine; `readonly` ones never take SQLite's write lock."""
+    engine = get_engine(settings)
+    if readonly:
+        engine = engine.execution_options(**{READONLY_OPTION: True})
+    return sessionmaker(bind=engine, expire_on_commit=False)
 
 
 @contextmanager

@@ -14,11 +14,13 @@ from app.core.config import Settings
 
 DESIGN_TASK = "armforge.design"
 TRAIN_TASK = "armforge.train"
-RECONCILE_TASK = "armforge.reconcile"
+RENDER_TASK = "armforge.render"
 DESIGN_QUEUE = "designs"
 TRAINING_QUEUE = "training"
+RENDER_QUEUE = "renders"
+"""Pictures are drawn by their own task on their own queue, so a design never waits behind a render."""
 
-TASK_QUEUES = {DESIGN_TASK: DESIGN_QUEUE, TRAIN_TASK: TRAINING_QUEUE, RECONCILE_TASK: DESIGN_QUEUE}
+TASK_QUEUES = {DESIGN_TASK: DESIGN_QUEUE, TRAIN_TASK: TRAINING_QUEUE, RENDER_TASK: RENDER_QUEUE}
 
 ONE_DAY_S = 24 * 3600
 

@@ -57,8 +57,8 @@ class Stack:
 def start_worker(env: dict[str, str], log_path: Path) -> subprocess.Popen[bytes]:
     log = log_path.open("wb")
     process = subprocess.Popen(
-        [sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker", "-Q", "designs,training", "-c", "2",
-         "-P", "prefork", "--loglevel", "INFO", "-n", f"it-{uuid.uuid4().hex[:6]}@%h"],
+        [sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker", "-Q", "designs,training,renders",
+         "-c", "2", "-P", "prefork", "--loglevel", "INFO", "-n", f"it-{uuid.uuid4().hex[:6]}@%h"],
         cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:

@@ -30,7 +30,9 @@ def test_reconciler_requeues_resends_and_gives_up(settings: Settings) -> None:
                 Design(goal_m=[0.3, 0.2, 0.2], weights={}, status="running", heartbeat_at=utcnow(), attempts=1),
                 Design(goal_m=[0.3, 0.2, 0.2], weights={}, status="running", heartbeat_at=old,
                        attempts=settings.max_attempts),
-                Design(goal_m=[0.3, 0.2, 0.2], weights={}, status="queued")]
+                Design(goal_m=[0.3, 0.2, 0.2], weights={}, status="queued"),
+                Design(goal_m=[0.3, 0.2, 0.2], weights={}, status="succeeded", image_status="pending",
+                       enqueued_at=old, result={"ik_solution": {}})]
         session.add_all(rows)
         job = TrainingJob(algorithm="dqn", catalog="hebi-x", episodes=10, seed=0, weights={}, policy_name="dqn",
                           status="running", heartbeat_at=old, attempts=1, cancel_requested=True)
@@ -38,16 +40,16 @@ def test_reconciler_requeues_resends_and_gives_up(settings: Settings) -> None:
         session.flush()
         ids = [r.id for r in rows]
     counts = reconcile_once(settings, make_celery(settings))
-    assert counts == {"requeued": 1, "resent": 1, "failed": 1, "cancelled": 1}
+    assert counts == {"requeued": 1, "resent": 1, "failed": 1, "cancelled": 1, "renders": 1}
     assert sorted(published(settings)) == sorted([("armforge.design", f"[{ids[0]}]"),
-                                                  ("armforge.design", f"[{ids[1]}]")])
+                                                  ("armforge.design", f"[{ids[1]}]"),
+                                                  ("armforge.render", f"[{ids[5]}]")])
     with session_scope(settings) as session:
         status = {r.id: r.status for r in session.query(Design)}
         assert session.get(TrainingJob, job.id).status == "cancelled"  # type: ignore[union-attr]
-    assert [status[i] for i in ids] == ["queued", "queued", "running", "failed", "queued"]
+    assert [status[i] for i in ids] == ["queued", "queued", "running", "failed", "queued", "succeeded"]
     # a second pass right away changes nothing: the re-sent rows were touched
-    assert reconcile_once(settings, make_celery(settings)) == {"requeued": 0, "resent": 0, "failed": 0,
-                                                                "cancelled": 0}
+    assert not any(reconcile_once(settings, make_celery(settings)).values())
     with session_scope(settings) as session:
         session.execute(update(Design).where(Design.id == ids[2]).values(heartbeat_at=old))
     assert reconcile_once(settings, make_celery(settings))["requeued"] == 1

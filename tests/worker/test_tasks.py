@@ -16,7 +16,7 @@ from app.core.config import Settings
 from app.core.db import session_scope
 from app.models import Artifact, Design, PolicyVersion, TrainingJob, utcnow
 from worker.lease import claim, fenced_update, new_owner
-from worker.tasks import run_design, run_training
+from worker.tasks import render_design_image, run_design, run_training
 
 
 def queue_design(settings: Settings, version_id: int | None, goal: tuple[float, float, float] = (0.3, 0.2, 0.2)) -> int:
@@ -47,6 +47,12 @@ def test_a_design_runs_is_verified_and_rendered(settings: Settings, registered_p
     assert row.result["policy_used"] == {"name": "tiny-dqn", "version": 1}
     assert row.urdf is not None and row.urdf.startswith("<?xml") and "<robot" in row.urdf
     assert set(row.result["ik_solution"]) and row.result["arrangement"]["modules"][0]["group"] == "actuator"
+    assert row.image_status == "pending"  # drawn by its own task, queued on the renders queue
+    assert [p.name.endswith(".renders.msg") for p in settings.broker_dir.glob("*.msg")] == [True]
+    assert render_design_image(settings, design_id) == "ready"
+    assert render_design_image(settings, design_id) == "skipped"
+    row = load(settings, Design, design_id)
+    assert isinstance(row, Design)
     assert row.image_status == "ready", row.image_error
     assert row.image_png is not None and row.thumbnail_png is not None
     assert Image.open(io.BytesIO(row.image_png)).size == (800, 600)

@@ -1,0 +1,93 @@
+"""The hybrid DQN + SAC designer: learning on a fixed goal, determinism, resume, artifacts and `design`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from armforge.design import design
+from armforge.errors import ConfigError, PolicyError
+from armforge.hybrid import HybridConfig, HybridPolicy, train_hybrid
+from armforge.objective import Weights
+from armforge.training import load_policy, train
+
+TINY = {"random_episodes": 10, "learning_starts": 32, "batch_size": 32, "validate_every": 10,
+        "checkpoint_every": 10, "hidden": [32, 32]}
+GOAL = (0.25, 0.15, 0.2)
+
+
+def _run(tmp: Path, episodes: int, seed: int = 0, resume: bool = False) -> dict[str, dict[str, torch.Tensor]]:
+    result = train("hybrid", catalog="hebi-x", episodes=episodes, seed=seed, weights=Weights(),
+                   hyperparameters=TINY, out_dir=tmp, resume=resume)
+    return load_policy(result.policy_path).state_dicts
+
+
+def test_config_refuses_bad_values() -> None:
+    with pytest.raises(ConfigError, match="temperature"):
+        HybridConfig(temperature_min=0.0)
+    with pytest.raises(ConfigError, match="tau"):
+        HybridConfig(tau=2.0)  # checked by the SAC part
+
+
+def test_hybrid_improves_on_a_fixed_goal(tmp_path: Path) -> None:
+    """Random arms rarely reach the goal; after a short joint training the greedy arm does, and is light."""
+    result = train_hybrid(catalog="hebi-x", episodes=260, seed=0, weights=Weights(), goal=GOAL,
+                          hyperparameters={"random_episodes": 60, "temperature_decay": 60.0,
+                                           "validate_every": 1000, "checkpoint_every": 1000},
+                          out_dir=tmp_path)
+    lines = [line for line in (tmp_path / "metrics.jsonl").read_text().splitlines() if '"return"' in line]
+    import json
+
+    returns = np.array([json.loads(line)["return"] for line in lines])
+    assert returns[-60:].mean() > returns[:60].mean() + 0.3
+    policy = HybridPolicy.from_artifact(load_policy(result.policy_path))
+    arm = policy.greedy(GOAL)
+    evaluation = design(GOAL, policy=result.policy_path)
+    assert evaluation.reached, arm.names
+    assert evaluation.evaluation.objective > 0.5
+
+
+def test_training_is_deterministic_under_a_seed(tmp_path: Path) -> None:
+    a = _run(tmp_path / "a", 20)
+    b = _run(tmp_path / "b", 20)
+    c = _run(tmp_path / "c", 20, seed=1)
+    for net in a:
+        for name in a[net]:
+            torch.testing.assert_close(a[net][name], b[net][name], rtol=0, atol=0)
+    assert any(not torch.equal(a["q_net"][n], c["q_net"][n]) for n in a["q_net"])
+
+
+def test_resume_continues_exactly(tmp_path: Path) -> None:
+    straight = _run(tmp_path / "straight", 30)
+    _run(tmp_path / "split", 20)
+    resumed = _run(tmp_path / "split", 30, resume=True)
+    for net in straight:
+        for name in straight[net]:
+            torch.testing.assert_close(straight[net][name], resumed[net][name], rtol=0, atol=0)
+
+
+def test_artifact_round_trip_and_tampering(tmp_path: Path) -> None:
+    result = train("hybrid", catalog="hebi-x", episodes=3, seed=0, hyperparameters=TINY, out_dir=tmp_path)
+    artifact = load_policy(result.policy_path)
+    assert artifact.metadata["algorithm"] == "hybrid"
+    policy = HybridPolicy.from_artifact(artifact)
+    arm = policy.greedy((0.2, 0.2, 0.2))
+    assert arm.is_complete and len(arm) <= 10
+    assert all(not (m.group == "link" and not m.variables) for m in arm.modules)  # presets never chosen
+    data = bytearray(result.policy_path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(PolicyError):
+        load_policy(bad)
+
+
+def test_design_runs_a_hybrid_policy_and_reports_the_measured_reach(tmp_path: Path) -> None:
+    result = train("hybrid", catalog="hebi-x", episodes=3, seed=0, hyperparameters=TINY, out_dir=tmp_path)
+    d = design((0.3, 0.1, 0.2), policy=result.policy_path)
+    data = d.to_json()
+    assert data["policy"]["algorithm"] == "hybrid"
+    assert data["reached"] == (data["position_error_m"] < data["tolerance_m"])

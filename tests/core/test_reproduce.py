@@ -1,0 +1,69 @@
+"""`armforge reproduce`: the curve statistics, the strips' labels, and a tiny end-to-end run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from armforge.cli import main
+from armforge.reproduce import Run, Settings, first_positive_episode, moving_average, reproduce, short_name
+
+
+def _run(returns: list[float]) -> Run:
+    return Run("dqn", 0, 0, np.asarray(returns), [], 1.0)
+
+
+def test_moving_average_is_trailing() -> None:
+    np.testing.assert_allclose(moving_average(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1.0, 2.0, 4.0, 6.0])
+
+
+def test_first_positive_episode_needs_the_mean_to_stay_positive() -> None:
+    dip = [-1.0] * 100 + [1.0] * 5 + [-1.0] * 50 + [1.0] * 200
+    runs = [_run(dip), _run(dip)]
+    episode = first_positive_episode(runs, window=10)
+    assert episode is not None and episode > 155  # the short early bump does not count
+    assert first_positive_episode([_run([-1.0] * 50)], window=10) is None
+
+
+def test_short_names_fit_a_block() -> None:
+    assert short_name("X5-heavy-right-inside") == "HRin"
+    assert short_name("X5-light-left") == "LL"
+    assert short_name("X5-link-0.25-twist") == ".25-t"
+    assert short_name("gripper") == "grip"
+    assert short_name("X8-16") == "X8-16"
+
+
+def test_reproduce_writes_every_figure_and_a_report_with_measured_numbers(tmp_path: Path) -> None:
+    settings = Settings(trials=2, dqn_episodes=30, sac_episodes=30, out_dir=tmp_path / "results",
+                        runs_dir=tmp_path / "runs", results_md=tmp_path / "RESULTS.md",
+                        dqn_hyperparameters={"random_episodes": 5, "validate_every": 10, "learning_starts": 32},
+                        sac_hyperparameters={"random_steps": 20, "validate_every": 10, "batch_size": 32})
+    summary = reproduce(settings, log=lambda _line: None)
+    names = ["fig2_dqn_rewards.png", "fig3_sac_relaxed_rewards.png"] + [
+        f"fig{f}_validation_goal{i + 1}.png" for i, f in enumerate(range(4, 9))]
+    for name in names:
+        data = (tmp_path / "results" / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000, name
+    text = (tmp_path / "RESULTS.md").read_text()
+    assert all(f"results/{name}" in text for name in names)
+    assert "What differs from the paper" in text
+    for value in summary["sac-relaxed"]["wall_s"]:
+        assert f"{value:.0f} s" in text
+    # each strip shows the first and the last validation of trial 1 (every 10 episodes up to 30)
+    assert [row["episode"] for row in summary["strips"][4]] == [10, 20, 30]
+    assert summary["dqn"]["final_validation_success"] == pytest.approx(
+        [np.mean([r["reached"] for r in json.loads(line)["validation"]])
+         for seed in (0, 1)
+         for line in (tmp_path / "runs" / f"dqn-seed{seed}" / "metrics.jsonl").read_text().splitlines()
+         if '"validation"' in line and json.loads(line)["episode"] == 30])
+
+
+def test_bad_options_give_one_line_errors(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["reproduce", "--episodes", "10", "--dqn-hyperparameters", "{nope"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not valid JSON" in err[0]
+    with pytest.raises(SystemExit):
+        main(["reproduce", "--trials", "0"])
