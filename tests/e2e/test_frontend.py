@@ -1,0 +1,139 @@
+"""The frontend in a real browser against a live armforge: design an arm and see it, browse, get told off."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import pytest
+
+from tests.e2e.conftest import API_KEY
+
+pytestmark = pytest.mark.e2e
+DESIGN_TIMEOUT_MS = 90_000
+
+
+def _wait_done(page: Any, design_id: int) -> dict[str, Any]:
+    deadline = time.monotonic() + DESIGN_TIMEOUT_MS / 1000
+    while time.monotonic() < deadline:
+        design: dict[str, Any] = page.request.get(f"/designs/{design_id}").json()
+        if design["status"] in ("succeeded", "failed") and design["image_status"] != "pending":
+            return design
+        time.sleep(0.3)
+    raise AssertionError(f"design {design_id} did not finish in {DESIGN_TIMEOUT_MS / 1000:.0f} s")
+
+
+def _design(page: Any, x: str, y: str, z: str) -> None:
+    page.goto("/#/design")
+    for name, value in (("x", x), ("y", y), ("z", z)):
+        page.fill(f"#design-form input[name={name}]", value)
+    page.click("#design-form button[type=submit]")
+
+
+def test_submit_a_design_and_see_its_image(page: Any) -> None:
+    _design(page, "0.3", "0.2", "0.2")
+    page.wait_for_url("**/#/designs/*")
+    page.wait_for_function("() => { const i = document.querySelector('#design-image');"
+                           " return i && i.complete && i.naturalWidth > 0; }", timeout=DESIGN_TIMEOUT_MS)
+    size = page.evaluate("() => [document.querySelector('#design-image').naturalWidth,"
+                         " document.querySelector('#design-image').naturalHeight]")
+    assert size == [800, 600]
+    figures = page.inner_text("#detail-figures")
+    assert "Reached the goal" in figures and "Mass" in figures and "kg" in figures
+    assert page.inner_text("#detail-status").startswith("succeeded")
+    modules = page.locator("#detail-modules tr")
+    assert modules.count() >= 3, "the module list should show the arm's modules"
+    assert "gripper" in page.inner_text("#detail-modules")
+    href = page.get_attribute("#urdf-link", "href")
+    urdf = page.request.get(href)
+    assert urdf.ok and "<robot" in urdf.text()
+
+
+def test_a_bad_goal_shows_its_message_beside_the_field(page: Any) -> None:
+    _design(page, "7", "0.2", "0.2")
+    message = page.locator("[data-error-for='goal.position']")
+    message.wait_for(state="visible")
+    page.wait_for_function("() => document.querySelector(\"[data-error-for='goal.position']\").textContent !== ''")
+    text = message.inner_text()
+    assert text.startswith("x ") and "3" in text, text
+    assert "invalid" in (page.get_attribute("#design-form input[name=x]", "class") or "")
+    assert page.url.endswith("#/design"), "a rejected design must not navigate away"
+    # Fixing the field clears the message on the next submit.
+    page.fill("#design-form input[name=x]", "")
+    page.click("#design-form button[type=submit]")
+    page.wait_for_function("() => document.querySelector(\"[data-error-for='goal.position']\").textContent"
+                           ".includes('empty')")
+
+
+def test_weights_out_of_range_are_reported_beside_the_slider(page: Any, server: str) -> None:
+    page.goto("/#/design")
+    # Sliders cannot go out of range, so send what an old page or a script might: the API must name it.
+    page.evaluate("() => { const s = document.querySelector('input[name=wm]'); s.max = '50'; s.value = '40'; }")
+    page.click("#design-form button[type=submit]")
+    slot = page.locator("[data-error-for='weights.mass']")
+    page.wait_for_function("() => document.querySelector(\"[data-error-for='weights.mass']\").textContent !== ''")
+    assert "Mass weight" in slot.inner_text()
+
+
+def test_browse_the_gallery_newest_first_filter_and_open(page: Any) -> None:
+    ids = []
+    for goal in ([0.25, 0.1, 0.2], [2.5, 2.5, 2.5]):
+        response = page.request.post("/designs", data={"goal": {"position": goal}})
+        assert response.status == 202
+        ids.append(response.json()["id"])
+    for design_id in ids:  # wait for both to finish (the far one is a design that does not reach)
+        _wait_done(page, design_id)
+    page.goto("/#/gallery")
+    page.wait_for_selector(f".tile[data-design='{ids[-1]}']")
+    shown = [int(x) for x in page.eval_on_selector_all(".tile", "tiles => tiles.map(t => t.dataset.design)")]
+    assert shown == sorted(shown, reverse=True), "gallery must be newest first"
+    assert set(ids) <= set(shown)
+    page.wait_for_function("() => document.querySelectorAll('.tile img').length > 0", timeout=DESIGN_TIMEOUT_MS)
+
+    page.select_option("#gallery-filter", "false")
+    page.wait_for_function(f"() => !document.querySelector(\".tile[data-design='{ids[0]}']\")")
+    badges = page.eval_on_selector_all(".tile .badge", "b => b.map(x => x.textContent)")
+    assert badges and all(b == "not reached" for b in badges), badges
+
+    page.select_option("#gallery-filter", "")
+    page.click(f".tile[data-design='{ids[0]}']")
+    page.wait_for_url(f"**/#/designs/{ids[0]}")
+    assert page.inner_text("#detail-title") == f"Design #{ids[0]}"
+
+
+def test_gallery_pages_with_the_cursor(page: Any) -> None:
+    for _ in range(13):  # one more than a page of 12
+        assert page.request.post("/designs", data={"goal": {"position": [0.2, 0.2, 0.2]}}).status == 202
+    page.goto("/#/gallery")
+    page.wait_for_selector(".tile")
+    first = page.eval_on_selector_all(".tile", "t => t.map(x => x.dataset.design)")
+    assert len(first) == 12
+    page.click("#gallery-next")
+    page.wait_for_function(f"() => document.querySelector('.tile').dataset.design !== '{first[0]}'")
+    second = page.eval_on_selector_all(".tile", "t => t.map(x => x.dataset.design)")
+    assert not set(first) & set(second) and int(second[0]) < int(first[-1])
+    page.click("#gallery-first")
+    page.wait_for_function(f"() => document.querySelector('.tile').dataset.design === '{first[0]}'")
+
+
+def test_training_needs_an_api_key_and_a_wrong_one_is_named(page: Any) -> None:
+    page.goto("/#/training")
+    page.click("#training-form button[type=submit]")
+    slot = page.locator("[data-error-for='apikey']")
+    page.wait_for_function("() => document.querySelector(\"[data-error-for='apikey']\").textContent !== ''")
+    assert "API key" in slot.inner_text()
+    page.fill("#training-form input[name=apikey]", "not-the-key")
+    page.click("#training-form button[type=submit]")
+    page.wait_for_function("() => document.querySelector(\"[data-error-for='apikey']\").textContent"
+                           ".includes('not accepted')")
+    page.fill("#training-form input[name=apikey]", API_KEY)
+    page.fill("#training-form input[name=episodes]", "100000000")
+    page.click("#training-form button[type=submit]")
+    page.wait_for_function("() => document.querySelector(\"[data-error-for='episodes']\").textContent !== ''")
+
+
+def test_policies_show_the_registry_and_default(page: Any) -> None:
+    page.goto("/#/policies")
+    page.wait_for_selector(".policy")
+    text = page.inner_text("#policies-list")
+    assert "default" in text and "v1" in text
