@@ -17,10 +17,12 @@ fi
 "$PY" -m app.cli migrate
 "$PY" -m worker.register_defaults
 # Two workers: designs + training, and pictures on their own, so a design never waits behind a render.
-"$PY" -m celery -A worker.celery_app worker -Q designs,training --concurrency "${WORKER_CONCURRENCY:-2}" \
+# Each runs in its own session: Ctrl-C reaches only this script, whose trap stops each worker's
+# parent (signalling the pool children directly can leave billiard's queue lock held at shutdown).
+setsid "$PY" -m celery -A worker.celery_app worker -Q designs,training --concurrency "${WORKER_CONCURRENCY:-2}" \
   --loglevel "${LOG_LEVEL:-INFO}" -n "designs@%h" &
 designs=$!
-"$PY" -m celery -A worker.celery_app worker -Q renders --concurrency "${RENDER_CONCURRENCY:-1}" \
+setsid "$PY" -m celery -A worker.celery_app worker -Q renders --concurrency "${RENDER_CONCURRENCY:-1}" \
   --loglevel "${LOG_LEVEL:-INFO}" -n "renders@%h" &
 renders=$!
 trap 'kill -TERM "$designs" "$renders" 2>/dev/null; wait "$designs" "$renders" 2>/dev/null' EXIT
