@@ -49,7 +49,10 @@ ELEVATION_DEG = -22.0
 MARGIN = 0.86
 """Fraction of the half-field of view the framed content may fill (the rest is a border)."""
 PROBE_TIMEOUT_S = 90.0
-SHADOW_MAP_PX = 1024
+SHADOW_MAP_PX = 2048
+AZIMUTH_TURNS_DEG = (0.0, 50.0, -50.0, 110.0)
+"""Candidate views, degrees round from the default; the one showing most gripper and goal wins."""
+PICK_SIZE = (160, 120)
 SHADOW_FIT = 1.3
 """Model extent as a multiple of the framed content's radius (sizes the shadow map and clip planes)."""
 MULTISAMPLES = 4
@@ -354,7 +357,7 @@ def _build_model(urdf: str, goal: tuple[float, float, float] | None, width: int,
                    contype=0, conaffinity=0)
     # A spot light above the scene casts the shadows (placed per frame in _place_light); MuJoCo's
     # directional shadows speckled large floors here (shadow acne), spot-light shadows do not.
-    world.add_light(name="lamp", pos=[0.0, 0.0, 3.0], dir=[0.0, 0.0, -1.0], castshadow=True, cutoff=70.0, exponent=1.0,
+    world.add_light(name="lamp", pos=[0.0, 0.0, 3.0], dir=[0.0, 0.0, -1.0], castshadow=True, cutoff=55.0, exponent=1.0,
                     diffuse=[0.6, 0.6, 0.6], specular=[0.1, 0.1, 0.1], type=mujoco.mjtLightType.mjLIGHT_SPOT)
     if goal is not None:
         gx, gy, gz = goal
@@ -447,9 +450,8 @@ def _render_mujoco(urdf: str, angles: dict[str, float], goal: tuple[float, float
     data = mujoco.MjData(model)
     _pose(model, data, angles)
     centres, radii = _framing_spheres(model, data, goal)
-    cam = frame_camera(centres, radii, azimuth_deg=view_azimuth_deg(goal), aspect=width / height)
-    # MuJoCo sizes the directional light's shadow map (and the clip planes) from the model's extent;
-    # fitting it to what is in view keeps shadows crisp instead of speckled on a large floor.
+    # MuJoCo sizes the light's shadow map (and the clip planes) from the model's extent; fitting it
+    # to what is in view keeps shadows crisp on a large floor.
     lo, hi = (centres - radii[:, None]).min(axis=0), (centres + radii[:, None]).max(axis=0)
     model.stat.center[:] = (lo + hi) / 2
     model.stat.extent = float(np.linalg.norm(hi - lo) / 2) * SHADOW_FIT
@@ -459,28 +461,55 @@ def _render_mujoco(urdf: str, angles: dict[str, float], goal: tuple[float, float
     try:
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, context)
         scene = mujoco.MjvScene(model, maxgeom=max(100, 4 * model.ngeom))
-        option = mujoco.MjvOption()
-        camera = mujoco.MjvCamera()
-        camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-        camera.lookat[:] = cam.lookat
-        camera.distance = cam.distance_m
-        camera.azimuth = cam.azimuth_deg
-        camera.elevation = cam.elevation_deg
-        mujoco.mjv_updateScene(model, data, option, mujoco.MjvPerturb(), camera, mujoco.mjtCatBit.mjCAT_ALL, scene)
-        scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = True
-        scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = True
-        if segmentation:
-            scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
-            scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
-        viewport = mujoco.MjrRect(0, 0, width, height)
-        mujoco.mjr_render(viewport, scene, context)
-        rgb = np.empty((height, width, 3), dtype=np.uint8)
-        mujoco.mjr_readPixels(rgb, None, viewport, context)
-        if segmentation:
-            return _segment_ids(np.flipud(rgb), scene)
-        return np.flipud(rgb)
+        cameras = [frame_camera(centres, radii, azimuth_deg=view_azimuth_deg(goal) + turn, aspect=width / height)
+                   for turn in AZIMUTH_TURNS_DEG]
+        cam = cameras[0]
+        if len(cameras) > 1:
+            # Pick the view that shows most of the gripper and the goal (other modules can hide them),
+            # judged on small id-colour renders in the same context.
+            wanted = _gripper_and_goal_geoms(model, urdf)
+            scores = []
+            for candidate in cameras:
+                ids = _draw(model, data, scene, context, candidate, PICK_SIZE[0], PICK_SIZE[1], segmentation=True)
+                scores.append(int(np.isin(ids, wanted).sum()))
+            cam = cameras[int(np.argmax(np.asarray(scores) >= max(scores) * 0.9))]
+        return _draw(model, data, scene, context, cam, width, height, segmentation=segmentation)
     finally:
         context.free()
+
+
+def _gripper_and_goal_geoms(model: Any, urdf: str) -> np.ndarray:
+    groups = geom_groups(urdf)
+    ids = [g for g in range(model.ngeom)
+           if model.geom(g).name.startswith("goal")
+           or groups.get(model.body(model.geom_bodyid[g]).name) == "end_effector"]
+    return np.asarray(ids, dtype=np.int64)
+
+
+def _draw(model: Any, data: Any, scene: Any, context: Any, cam: Camera, width: int, height: int, *,
+          segmentation: bool) -> np.ndarray:
+    """RGB (H, W, 3) uint8, or geom ids (H, W) when segmentation, of one view, top row first."""
+    import mujoco
+
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+    camera.lookat[:] = cam.lookat
+    camera.distance = cam.distance_m
+    camera.azimuth = cam.azimuth_deg
+    camera.elevation = cam.elevation_deg
+    mujoco.mjv_updateScene(model, data, mujoco.MjvOption(), mujoco.MjvPerturb(), camera,
+                           mujoco.mjtCatBit.mjCAT_ALL, scene)
+    scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = not segmentation
+    scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = not segmentation
+    scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = segmentation
+    scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = segmentation
+    viewport = mujoco.MjrRect(0, 0, width, height)
+    mujoco.mjr_render(viewport, scene, context)
+    rgb = np.empty((height, width, 3), dtype=np.uint8)
+    mujoco.mjr_readPixels(rgb, None, viewport, context)
+    if segmentation:
+        return _segment_ids(np.flipud(rgb), scene)
+    return np.flipud(rgb)
 
 
 def _place_light(model: Any, centre: np.ndarray, radius_m: float) -> None:
@@ -488,7 +517,7 @@ def _place_light(model: Any, centre: np.ndarray, radius_m: float) -> None:
     import mujoco
 
     lamp = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_LIGHT, "lamp")
-    height = max(3.2 * radius_m, 1.0)
+    height = max(4.5 * radius_m, 1.0)
     pos = np.array([centre[0] + 0.25 * height, centre[1] - 0.35 * height, height])
     direction = np.array([centre[0], centre[1], 0.0]) - pos
     model.light_pos[lamp] = pos

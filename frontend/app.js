@@ -135,20 +135,20 @@ function drawReachBox() {
     && Math.abs(x) <= TRAINED_BOX.xy && Math.abs(y) <= TRAINED_BOX.xy && z >= TRAINED_BOX.zMin && z <= TRAINED_BOX.zMax;
   const colour = inside ? "#178a3e" : "#b3261e";
   const clamp = (v, lo, hi) => Math.max(lo, Math.min(hi, v));
-  const top = { cx: 65, cy: 62 };   // top view: x right, y up
+  const top = { cx: 65, cy: 66 };   // top view: x right, y up
   const side = { x0: 170, y0: 118 };// side view: horizontal distance from the base right, z up
   const k = 80;                     // px per m in the side view
   const reachXY = Math.hypot(x || 0, y || 0);
   svg.innerHTML = `
-    <text x="65" y="10" text-anchor="middle" font-size="10" fill="#5b6575">from above (x, y)</text>
+    <text x="65" y="8" text-anchor="middle" font-size="10" fill="#5b6575">from above (x, y)</text>
     <rect x="${top.cx - s}" y="${top.cy - s}" width="${2 * s}" height="${2 * s}" fill="#e3ecfa" stroke="#3373cc"/>
     <line x1="${top.cx - s - 8}" y1="${top.cy}" x2="${top.cx + s + 8}" y2="${top.cy}" stroke="#9aa5b5" stroke-dasharray="2 2"/>
     <line x1="${top.cx}" y1="${top.cy - s - 8}" x2="${top.cx}" y2="${top.cy + s + 8}" stroke="#9aa5b5" stroke-dasharray="2 2"/>
     <text x="${top.cx + s + 9}" y="${top.cy + 3}" font-size="9" fill="#5b6575">x</text>
-    <text x="${top.cx + 3}" y="${top.cy - s - 1}" font-size="9" fill="#5b6575">y</text>
+    <text x="${top.cx + 4}" y="${top.cy - s + 9}" font-size="9" fill="#5b6575">y</text>
     <rect x="${top.cx - 4}" y="${top.cy - 4}" width="8" height="8" fill="#cc2626"/>
     <circle cx="${top.cx + clamp(x || 0, -1.2, 1.2) * s}" cy="${top.cy - clamp(y || 0, -1.2, 1.2) * s}" r="5" fill="${colour}"/>
-    <text x="205" y="10" text-anchor="middle" font-size="10" fill="#5b6575">from the side (distance, z)</text>
+    <text x="210" y="10" text-anchor="middle" font-size="10" fill="#5b6575">side (reach, z)</text>
     <line x1="${side.x0 - 10}" y1="${side.y0}" x2="258" y2="${side.y0}" stroke="#9aa5b5"/>
     <rect x="${side.x0}" y="${side.y0 - TRAINED_BOX.zMax * k}" width="${Math.SQRT2 * TRAINED_BOX.xy * k}" height="${(TRAINED_BOX.zMax - TRAINED_BOX.zMin) * k}" fill="#e3ecfa" stroke="#3373cc"/>
     <rect x="${side.x0 - 4}" y="${side.y0 - 8}" width="8" height="8" fill="#cc2626"/>
