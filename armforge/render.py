@@ -737,7 +737,36 @@ def self_test() -> RendererStatus:
     return RendererStatus(order[-1] if order else "none", False, "; ".join(failures))
 
 
-if __name__ == "__main__":  # pragma: no cover - `python -m armforge.render` prints the self-test
+def bench(frames: int = 10) -> str:
+    """A one-line timing of this process's backend on examples/arrangement.json: first and warm frames (ms)."""
+    import json
+    import statistics
+
+    from armforge.arrangement import Arrangement
+    from armforge.catalog import load_catalog
+    from armforge.reach import ReachChecker
+    from armforge.urdf import to_urdf
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "arrangement.json"
+    arrangement = Arrangement.from_json(load_catalog("hebi-x"), json.loads(example.read_text()))
+    goal = (0.3, 0.2, 0.2)
+    with ReachChecker() as checker:
+        angles = checker.check(arrangement, goal).joint_angles
+    urdf = to_urdf(arrangement)
+    start = time.perf_counter()
+    first = render_images(urdf, angles, goal)
+    first_ms = (time.perf_counter() - start) * 1000
+    warm = [render_images(urdf, angles, goal).elapsed_ms for _ in range(frames)]
+    close()
+    return (f"{first.backend}: first {first_ms:.0f} ms (import + context + draw), warm median "
+            f"{statistics.median(warm):.0f} ms ({min(warm):.0f}-{max(warm):.0f}) over {frames}; "
+            f"png {len(first.png) // 1024} KiB, thumbnail {len(first.thumbnail_png) // 1024} KiB")
+
+
+if __name__ == "__main__":  # pragma: no cover - `python -m armforge.render [bench]`
+    if sys.argv[1:] == ["bench"]:
+        print(bench())
+        sys.exit(0)
     result = self_test()
     print(f"{result.backend} ok={result.ok} {result.detail}")
     sys.exit(0 if result.ok else 1)
