@@ -20,7 +20,7 @@ from typing import Any
 from sqlalchemy import or_, update
 
 from app.core.config import Settings
-from app.core.db import session_scope
+from app.core.db import rows_changed, session_scope
 from app.models import Design, TrainingJob, utcnow
 
 log = logging.getLogger("armforge.worker")
@@ -38,14 +38,15 @@ def claim(settings: Settings, model: JobModel, job_id: int, owner: str) -> bool:
     now = utcnow()
     stale_before = now - dt.timedelta(seconds=settings.stale_after_s)
     with session_scope(settings) as session:
-        claimed = session.execute(
+        claimed = rows_changed(
+            session,
             update(model)
             .where(model.id == job_id, model.attempts < settings.max_attempts,
                    or_(model.status == "queued",
                        (model.status == "running") & (model.heartbeat_at < stale_before)))
             .values(status="running", lease_owner=owner, heartbeat_at=now, attempts=model.attempts + 1,
                     started_at=now)
-        ).rowcount
+        )
         if claimed:
             return True
         # Out of attempts: end the job rather than leave it queued forever.
@@ -63,9 +64,10 @@ def claim(settings: Settings, model: JobModel, job_id: int, owner: str) -> bool:
 def fenced_update(settings: Settings, model: JobModel, job_id: int, owner: str, **values: Any) -> bool:
     """Write `values` only while `owner` still holds the lease; False when the lease was lost."""
     with session_scope(settings) as session:
-        return bool(session.execute(
+        return bool(rows_changed(
+            session,
             update(model).where(model.id == job_id, model.lease_owner == owner, model.status == "running")
-            .values(**values)).rowcount)
+            .values(**values)))
 
 
 def finish(settings: Settings, model: JobModel, job_id: int, owner: str, status: str, **values: Any) -> bool:

@@ -19,7 +19,7 @@ from celery import Celery
 from sqlalchemy import select, update
 
 from app.core.config import Settings
-from app.core.db import session_scope
+from app.core.db import rows_changed, session_scope
 from app.core.queue import DESIGN_TASK, RENDER_TASK, TRAIN_TASK, BrokerUnavailable, enqueue
 from app.models import Design, TrainingJob, utcnow
 from worker.lease import JobModel
@@ -43,24 +43,24 @@ def reconcile_once(settings: Settings, celery_app: Celery) -> dict[str, int]:
             for job_id in stale:
                 base = update(model).where(model.id == job_id, model.status == "running",
                                            model.heartbeat_at < stale_before)
-                if model is TrainingJob and session.execute(
+                if model is TrainingJob and rows_changed(session,
                         base.where(TrainingJob.cancel_requested.is_(True)).values(
                             status="cancelled", finished_at=now, lease_owner=None,
-                            error="cancelled (its worker stopped before acknowledging)")).rowcount:
+                            error="cancelled (its worker stopped before acknowledging)")):
                     counts["cancelled"] += 1
-                elif session.execute(base.where(model.attempts >= settings.max_attempts).values(
+                elif rows_changed(session, base.where(model.attempts >= settings.max_attempts).values(
                         status="failed", finished_at=now, lease_owner=None,
-                        error=f"the worker was lost {settings.max_attempts} times; giving up")).rowcount:
+                        error=f"the worker was lost {settings.max_attempts} times; giving up")):
                     counts["failed"] += 1
-                elif session.execute(base.values(status="queued", lease_owner=None, enqueued_at=now)).rowcount:
+                elif rows_changed(session, base.values(status="queued", lease_owner=None, enqueued_at=now)):
                     counts["requeued"] += 1
                     to_send.append(job_id)
             waiting = list(session.scalars(select(model.id).where(
                 model.status == "queued", model.enqueued_at < resend_before).limit(500)))
             for job_id in waiting:
-                if session.execute(update(model).where(model.id == job_id, model.status == "queued",
+                if rows_changed(session, update(model).where(model.id == job_id, model.status == "queued",
                                                        model.enqueued_at < resend_before)
-                                   .values(enqueued_at=now)).rowcount:
+                                   .values(enqueued_at=now)):
                     counts["resent"] += 1
                     to_send.append(job_id)
         for job_id in to_send:
@@ -73,9 +73,9 @@ def reconcile_once(settings: Settings, celery_app: Celery) -> dict[str, int]:
         for design_id in list(session.scalars(select(Design.id).where(
                 Design.status == "succeeded", Design.image_status == "pending",
                 Design.enqueued_at < resend_before).limit(500))):
-            if session.execute(update(Design).where(Design.id == design_id, Design.image_status == "pending",
+            if rows_changed(session, update(Design).where(Design.id == design_id, Design.image_status == "pending",
                                                     Design.enqueued_at < resend_before)
-                               .values(enqueued_at=now)).rowcount:
+                               .values(enqueued_at=now)):
                 renders.append(design_id)
     for design_id in renders:
         try:

@@ -212,7 +212,7 @@ def run_training(settings: Settings, job_id: int) -> str:
     with session_scope(settings) as session:
         job = session.get(TrainingJob, job_id)
         assert job is not None
-        request = {"algorithm": job.algorithm, "catalog": job.catalog, "episodes": job.episodes,
+        request: dict[str, Any] = {"algorithm": job.algorithm, "catalog": job.catalog, "episodes": job.episodes,
                    "seed": job.seed, "weights": dict(job.weights), "hyperparameters": dict(job.hyperparameters)}
         policy_name, metrics = job.policy_name, list(job.metrics or [])
     out_dir = settings.training_dir / f"job-{job_id}"

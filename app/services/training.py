@@ -6,6 +6,7 @@ from celery import Celery
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
+from app.core.db import rows_changed
 from app.core.problems import Conflict, InvalidField, NotFound, ServiceUnavailable
 from app.core.queue import TRAIN_TASK, BrokerUnavailable, enqueue
 from app.models import PolicyVersion, TrainingJob, utcnow
@@ -66,13 +67,13 @@ def cancel_training_job(*, session: Session, job_id: int) -> TrainingJob:
     """
     job = get_training_job(session=session, job_id=job_id)
     now = utcnow()
-    done = session.execute(update(TrainingJob).where(TrainingJob.id == job_id, TrainingJob.status == "queued")
+    done = rows_changed(session, update(TrainingJob).where(TrainingJob.id == job_id, TrainingJob.status == "queued")
                            .values(status="cancelled", cancel_requested=True, finished_at=now,
-                                   error="cancelled before it started")).rowcount
+                                   error="cancelled before it started"))
     if not done:
-        done = session.execute(update(TrainingJob).where(TrainingJob.id == job_id,
+        done = rows_changed(session, update(TrainingJob).where(TrainingJob.id == job_id,
                                                          TrainingJob.status == "running")
-                               .values(cancel_requested=True)).rowcount
+                               .values(cancel_requested=True))
     session.commit()
     session.refresh(job)
     if not done and job.status in TERMINAL:

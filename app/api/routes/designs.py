@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Path, Query, Response
 
@@ -69,8 +69,9 @@ def _png(design_id: int, session: SessionDep, *, thumbnail: bool) -> Response:
     return Response(data, media_type="image/png", headers={"Cache-Control": "public, max-age=86400"})
 
 
-_PNG = {200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}}},
-        **{k: PROBLEM_RESPONSES[k] for k in (404, 409, 422)}}
+_PNG: dict[int | str, dict[str, Any]] = {
+    200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}}},
+    **{k: PROBLEM_RESPONSES[k] for k in (404, 409, 422)}}
 
 
 @router.get("/{design_id}/image.png", response_class=Response, responses=_PNG)
