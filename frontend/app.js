@@ -62,7 +62,8 @@ function humanMessage(field, message) {
     "weights.joints": "Motor weight", "weights.mass": "Mass weight",
   };
   const name = names[field];
-  let text = message.replace(/^Input should be /, "must be ");
+  let text = field ? message.replace(new RegExp(`^${field.replace(/[.*+?^${}()|[\]\\]/g, "\\$&")}: `), "") : message;
+  text = text.replace(/^Input should be /, "must be ");
   text = text.replace(/greater than or equal to/, "at least").replace(/less than or equal to/, "at most");
   return name ? `${name} ${text}` : text;
 }
@@ -344,11 +345,14 @@ function tile(d) {
   const verdict = d.reached === true ? el("span", { class: "badge good", text: "reached" })
     : d.reached === false ? el("span", { class: "badge bad", text: "not reached" })
       : el("span", { class: "badge wait", text: d.status });
+  const when = new Date(d.created_at);
+  const stamp = `${when.toLocaleDateString()} ${when.toLocaleTimeString([], { hour: "2-digit", minute: "2-digit" })}`;
   return el("a", { class: "tile", href: `#/designs/${d.id}`, "data-design": d.id },
     el("div", { class: "thumb" }, thumb),
-    el("div", { class: "meta" }, el("span", { text: `#${d.id} \u00b7 (${d.goal.position.map((v) => v.toFixed(2)).join(", ")})` }), verdict),
-    el("div", { class: "meta" }, el("span", { class: "hint", text: d.mass_kg ? `${d.joints} motors, ${d.mass_kg.toFixed(2)} kg` : "" }),
-      el("span", { class: "hint", text: new Date(d.created_at).toLocaleString() })));
+    el("div", { class: "meta" }, el("strong", { text: `#${d.id}` }), verdict),
+    el("div", { class: "meta" }, el("span", { text: `goal ${d.goal.position.map((v) => v.toFixed(2)).join(", ")} m` })),
+    el("div", { class: "meta hint" }, el("span", { text: d.mass_kg ? `${d.joints} motors \u00b7 ${d.mass_kg.toFixed(2)} kg` : "\u00a0" }),
+      el("span", { text: stamp })));
 }
 
 function initGallery() {
@@ -371,6 +375,7 @@ function rememberKey(value) { if (value) sessionStorage.setItem("armforge-api-ke
 function initTraining() {
   const form = $("#training-form");
   if (!form.elements.apikey.value) form.elements.apikey.value = apiKey();
+  if (!training.jobId) drawRewardCurve($("#reward-canvas"), []);
   loadJobs();
   if (training.jobId) followJob(training.jobId);
   if (training.initDone) return;

@@ -25,6 +25,17 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networki
 API_KEY = "e2e-test-key-0123456789abcdef"
 SHOTS = ROOT / "test-artifacts" / "e2e"
 START_TIMEOUT_S = 120.0
+SERVER_LOG: list[Path] = []
+"""The live server's log (serve.sh and its workers), for failure messages."""
+
+
+def server_trouble() -> str:
+    """The worker's fatal lines from the live server's log, or '' (for assertion messages)."""
+    if not SERVER_LOG or not SERVER_LOG[0].exists():
+        return ""
+    text = SERVER_LOG[0].read_text(errors="replace")
+    lines = [ln for ln in text.splitlines() if "CRITICAL" in ln or "Unrecoverable" in ln]
+    return ("; server log: " + " | ".join(lines[-3:])) if lines else ""
 
 
 def _free_port() -> int:
@@ -50,6 +61,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     port = _free_port()
     env = dict(os.environ, DATA_DIR=str(data), PORT=str(port), HOST="127.0.0.1", API_KEY=API_KEY,
                WORKER_CONCURRENCY="1", LOG_LEVEL="WARNING", PY=str(ROOT / ".venv" / "bin" / "python"))
+    SERVER_LOG[:] = [data / "serve.log"]
     log = (data / "serve.log").open("w")
     proc = subprocess.Popen(["bash", "scripts/serve.sh"], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
                             start_new_session=True)

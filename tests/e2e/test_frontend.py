@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from tests.e2e.conftest import API_KEY
+from tests.e2e.conftest import API_KEY, server_trouble
 
 pytestmark = pytest.mark.e2e
 DESIGN_TIMEOUT_MS = 90_000
@@ -20,7 +20,7 @@ def _wait_done(page: Any, design_id: int) -> dict[str, Any]:
         if design["status"] in ("succeeded", "failed") and design["image_status"] != "pending":
             return design
         time.sleep(0.3)
-    raise AssertionError(f"design {design_id} did not finish in {DESIGN_TIMEOUT_MS / 1000:.0f} s")
+    raise AssertionError(f"design {design_id} did not finish in {DESIGN_TIMEOUT_MS / 1000:.0f} s{server_trouble()}")
 
 
 def _design(page: Any, x: str, y: str, z: str) -> None:
@@ -33,6 +33,7 @@ def _design(page: Any, x: str, y: str, z: str) -> None:
 def test_submit_a_design_and_see_its_image(page: Any) -> None:
     _design(page, "0.3", "0.2", "0.2")
     page.wait_for_url("**/#/designs/*")
+    _wait_done(page, int(page.url.rsplit("/", 1)[1]))
     page.wait_for_function("() => { const i = document.querySelector('#design-image');"
                            " return i && i.complete && i.naturalWidth > 0; }", timeout=DESIGN_TIMEOUT_MS)
     size = page.evaluate("() => [document.querySelector('#design-image').naturalWidth,"
@@ -137,3 +138,35 @@ def test_policies_show_the_registry_and_default(page: Any) -> None:
     page.wait_for_selector(".policy")
     text = page.inner_text("#policies-list")
     assert "default" in text and "v1" in text
+
+
+def test_training_shows_live_progress_and_can_be_cancelled(page: Any) -> None:
+    page.goto("/#/training")
+    page.fill("#training-form input[name=apikey]", API_KEY)
+    page.fill("#training-form input[name=episodes]", "5000")
+    page.fill("#training-form input[name=policy_name]", "e2e-dqn")
+    page.click("#training-form button[type=submit]")
+    page.wait_for_function("() => document.querySelector('#job-title').textContent.startsWith('Job #')")
+    # Live progress: the bar grows and the canvas gets a curve while the real worker trains.
+    page.wait_for_function("() => parseFloat(document.querySelector('#job-bar').style.width) > 0", timeout=120_000)
+    page.wait_for_function("() => /episode [1-9]\\d* of 5000/.test(document.querySelector('#job-status').textContent)")
+    assert page.is_visible("#job-cancel")
+    page.click("#job-cancel")
+    page.wait_for_function("() => document.querySelector('#job-status').textContent.startsWith('cancelled')",
+                           timeout=60_000)
+    assert page.is_hidden("#job-cancel")
+    page.wait_for_function("() => document.querySelector('#jobs-table').textContent.includes('cancelled')")
+
+
+def test_promote_needs_the_key_then_moves_the_alias(page: Any) -> None:
+    page.goto("/#/policies")
+    card = page.locator(".policy").first
+    card.wait_for()
+    card.locator("input[data-field=alias]").fill("staging")
+    card.locator("button[type=submit]").click()
+    page.wait_for_function("() => document.querySelector('.policy .form-error').textContent.includes('API key')")
+    page.fill("#policies-apikey", API_KEY)
+    page.locator(".policy").first.locator("input[data-field=alias]").fill("staging")
+    page.locator(".policy").first.locator("button[type=submit]").click()
+    page.wait_for_function("() => document.querySelector('.policy h2').textContent.includes('staging')")
+    assert "staging" in page.inner_text(".policy table")
