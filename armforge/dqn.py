@@ -160,6 +160,30 @@ class DQNPolicy:
         self.weights = weights or Weights()
         """The weights the policy was trained for; its choices do not depend on other weights."""
         self.n_modules = len(catalog)
+        self._layers: list[tuple[np.ndarray, np.ndarray]] | None = None
+        """numpy copies of the layers of a frozen (loaded) network: see `freeze`."""
+
+    def freeze(self) -> DQNPolicy:
+        """Evaluate Q-values with numpy copies of the current weights from now on; returns self.
+
+        A loaded policy never changes, and a (1, n) torch forward pass costs milliseconds on a busy
+        machine (thread hand-offs) where numpy takes microseconds. Training keeps the torch path.
+        """
+        linears = [m for m in self.net.modules() if isinstance(m, nn.Linear)]
+        self._layers = [(m.weight.detach().double().numpy().T.copy(), m.bias.detach().double().numpy().copy())
+                        for m in linears]
+        return self
+
+    def _forward(self, obs: np.ndarray) -> np.ndarray:
+        if self._layers is None:
+            with torch.no_grad():
+                return self.net(torch.from_numpy(obs.astype(np.float32)).unsqueeze(0))[0].double().numpy()
+        x = obs.astype(np.float64)
+        for i, (w, b) in enumerate(self._layers):
+            x = x @ w + b
+            if i < len(self._layers) - 1:
+                x = np.maximum(x, 0.0)
+        return x
 
     @classmethod
     def from_artifact(cls, artifact: PolicyArtifact, catalog: Catalog | None = None) -> DQNPolicy:
@@ -176,7 +200,7 @@ class DQNPolicy:
                               f"({str(exc).splitlines()[0]})") from None
         w = meta.get("weights", {})
         return cls(net, catalog, max_modules=max_modules,
-                   weights=Weights(float(w.get("joints", 0.025)), float(w.get("mass", 0.1))))
+                   weights=Weights(float(w.get("joints", 0.025)), float(w.get("mass", 0.1)))).freeze()
 
     def _indices(self, arrangement: Arrangement | Sequence[int]) -> list[int]:
         if isinstance(arrangement, Arrangement):
@@ -188,8 +212,7 @@ class DQNPolicy:
         indices = self._indices(arrangement)
         obs = np.concatenate([encode(indices, self.n_modules, self.max_modules),
                               np.asarray(goal, dtype=np.float32)])
-        with torch.no_grad():
-            q = self.net(torch.from_numpy(obs).unsqueeze(0))[0].double().numpy()
+        q = self._forward(obs)
         mask = valid_actions(self.catalog, indices, self.max_modules)
         return np.where(mask, q, -np.inf)
 

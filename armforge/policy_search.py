@@ -1,13 +1,27 @@
-"""Policy-guided search: beam search over a learned Q-function, verified by the reach check.
+"""Policy-guided search: a learned Q-function proposes arms, the reach check verifies the cheapest first.
 
 The prior work [1] (Whitman et al., AAAI 2020) used its learned design value function as a search
 heuristic. Here a trained policy's Q(s, a) (gamma = 1, per-step reward = minus the module's cost, +1 at
 a reaching end-effector) scores a prefix s extended by module a as -cost(s) + Q(s, a): a prediction of
 the finished arm's F. The beam keeps the `width` best-scored prefixes per depth; every finished arm met
-on the way is a candidate. Candidates are then verified in order of predicted F with the shared reach
-check, skipping those that `search.reach_excluded` proves cannot reach (no IK spent) and those no
-cheaper than the best verified arm (they cannot beat it), up to `max_checks` reach checks. The greedy
-rollout is verified first, so the result is never worse than the greedy designer's.
+on the way is a candidate, and so is the greedy rollout.
+
+Each candidate then proposes the arms derived from it (`proposals`):
+
+- itself, and (with `shorten`) every shorter arm made of one of its prefixes and an end-effector,
+  optionally after one more link: the learned arms are long, and a cheaper prefix often reaches;
+- every module replaced by the cheapest module of identical kinematics under the USER's weights
+  (`search.dominated_modules`: the reach check depends on the kinematics alone, so this never loses
+  reach and always lowers the cost).
+
+Proposals are verified cheapest first (by their cost under the user's weights, a continuous link
+counted at its lightest). On a catalog with a continuous link, a proposal with links is first fitted
+(`armforge.link_fit`: the lightest link extensions and twists that numpy forward kinematics says
+reach), and only a fit that reaches is verified. A proposal is skipped without IK when
+`search.reach_excluded` proves it cannot reach, and the loop stops as soon as no remaining proposal can
+beat the best verified F (F <= 1 - cost), or when the IK, check or fit budget is spent. The greedy
+rollout is verified first, so the result is never worse than the greedy designer's. Every reported
+design is the reach check's evaluation of the returned arm, under the user's weights.
 
 Works with any policy exposing `catalog`, `max_modules` and `q_values(arrangement, goal)` returning
 either Q-values (n_modules,) with -inf on invalid modules (`armforge.dqn.DQNPolicy`) or a pair
@@ -16,32 +30,55 @@ either Q-values (n_modules,) with -inf on invalid modules (`armforge.dqn.DQNPoli
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from armforge.arrangement import Arrangement, Slot
+from armforge.arrangement import Arrangement, Slot, allowed_next
+from armforge.catalog import Catalog, link_mass_kg
 from armforge.errors import ConfigError
+from armforge.kinematics import output_origin
+from armforge.link_fit import FitConfig, continuous_link_index, fit_links
 from armforge.objective import Evaluation, Weights
 from armforge.reach import validate_goal
-from armforge.search import GoalLike, ReachCache, reach_excluded
+from armforge.search import GoalLike, ReachCache, dominated_modules, module_cost, reach_excluded
 
 
 @dataclass(frozen=True)
 class BeamConfig:
-    """Beam width and verification budget."""
+    """Beam width, derived proposals and verification budget."""
 
     width: int = 4
     """Prefixes kept per depth (and children tried per prefix)."""
-    max_checks: int = 6
-    """Reach checks spent verifying candidates."""
+    max_checks: int = 8
+    """Reach checks spent verifying proposals (the greedy rollout's included)."""
+    max_ik_calls: int = 60
+    """No new reach check starts once this many IK calls were spent (a miss costs up to ~40)."""
+    shorten: bool = True
+    """Also propose each candidate's prefixes finished by an end-effector (optionally after a link)."""
+    cheapest_equivalents: bool = True
+    """Replace modules by the cheapest module of identical kinematics under the user's weights."""
+    fit_links: bool = True
+    """On catalogs with a continuous link, fit link extensions/twists before verifying (link_fit)."""
+    max_fits: int = 14
+    """Numerical fits/screens per design (link fits, or joint-angle IK screens of discrete arms; each
+    a few ms of numpy, its starts counted as IK calls)."""
+    min_predicted_reach: float = 0.5
+    """Discrete proposals whose learned reach prediction Q(prefix, end) + cost(end) is below this go
+    after all the others (cheapest first among the predicted-to-reach ones)."""
+    min_predicted_reach_fitted: float = 0.3
+    """The same threshold for proposals whose links will be fitted (a fitted link reaches more than
+    the preset the policy was trained on, so a lower estimate is enough)."""
+    fit: FitConfig = field(default_factory=lambda: FitConfig(starts=2, max_evaluations=120))
+    """Effort of each link fit."""
 
     def __post_init__(self) -> None:
-        if self.width < 1 or self.max_checks < 1:
-            raise ConfigError("beam width and max_checks must be at least 1")
+        if self.width < 1 or self.max_checks < 1 or self.max_ik_calls < 1:
+            raise ConfigError("beam width, max_checks and max_ik_calls must be at least 1")
+        if self.max_fits < 0:
+            raise ConfigError("max_fits must not be negative")
 
 
 @dataclass
@@ -52,9 +89,14 @@ class PolicySearchResult:
     candidates: int
     """Finished arms the beam produced."""
     checks: int
-    """Reach checks run (each verified one candidate)."""
+    """Reach checks run (each verified one proposal)."""
     ik_calls: int
+    """PyBullet IK calls of the reach checks plus the numerical IK starts of the fits and screens."""
     seconds: float
+    proposals: int = 0
+    """Arms derived from the candidates (shortened, cheapest equivalents)."""
+    fits: int = 0
+    """Link fits run."""
 
     @property
     def objective(self) -> float:
@@ -85,34 +127,25 @@ def _greedy(policy: Any, goal: list[float], max_modules: int, ends: np.ndarray) 
     return None
 
 
-def policy_search(policy: Any, goal: GoalLike, weights: Weights | None = None, *, cache: ReachCache,
-                  config: BeamConfig | None = None) -> PolicySearchResult:
-    """The best reach-verified arm a beam search over `policy`'s Q-values finds for `goal` (m)."""
-    start = time.perf_counter()
-    target = validate_goal(goal)
-    goal_list = target.tolist()
-    weights = weights or Weights()
-    config = config or BeamConfig()
+def beam_candidates(policy: Any, goal: list[float], weights: Weights, width: int) -> list[tuple[float, Arrangement]]:
+    """Finished arms (predicted F, arm) met by a beam of `width` over the policy's Q-values, best first."""
     catalog = policy.catalog
     max_modules = int(getattr(policy, "max_modules", catalog.max_modules))
     ends = np.array([m.is_end_effector for m in catalog.modules])
-    ik_before = cache.ik_calls
-
     beam: list[tuple[float, Arrangement]] = [(0.0, Arrangement(catalog, ()))]
     candidates: dict[tuple[Slot, ...], tuple[float, Arrangement]] = {}
     for _ in range(max_modules):
         children: list[tuple[float, Arrangement]] = []
         for _, prefix in beam:
-            q, link = _q_and_link(policy, prefix, goal_list)
+            q, link = _q_and_link(policy, prefix, goal)
             if len(prefix) == max_modules - 1 and np.any(np.isfinite(q) & ends):
                 q = np.where(ends, q, -np.inf)  # the last slot must finish the arm
             prefix_cost = weights.cost(prefix)
-            for k in np.argsort(-q)[: config.width]:
+            for k in np.argsort(-q)[:width]:
                 if not np.isfinite(q[k]):
                     break
                 module = catalog.modules[int(k)]
-                slot = Slot(int(k), link if module.variables else ())
-                child = Arrangement(catalog, (*prefix.slots, slot))
+                child = Arrangement(catalog, (*prefix.slots, Slot(int(k), link if module.variables else ())))
                 score = float(q[k]) - prefix_cost
                 if module.is_end_effector:
                     candidates.setdefault(child.slots, (score, child))
@@ -121,29 +154,185 @@ def policy_search(policy: Any, goal: GoalLike, weights: Weights | None = None, *
         if not children:
             break
         children.sort(key=lambda t: -t[0])
-        beam = children[: config.width]
+        beam = children[:width]
+    return sorted(candidates.values(), key=lambda t: -t[0])
 
-    ranked = sorted(candidates.values(), key=lambda t: -t[0])
+
+def _cheapest_equivalent(catalog: Catalog, weights: Weights) -> dict[int, int]:
+    """{module index: the cheapest index of identical kinematics} (following dominance chains)."""
+    dominated = dominated_modules(catalog, weights)
+    out = {}
+    for i in dominated:
+        j = i
+        while j in dominated:
+            j = dominated[j]
+        out[i] = j
+    return out
+
+
+def _lighter_same_turn(catalog: Catalog, weights: Weights) -> dict[int, int]:
+    """{index: the cheapest discrete module of the same group whose output frame turns the same way}.
+
+    Not kinematically identical (offsets differ), so only for arms whose links are refitted and then
+    verified: e.g. a heavy right bracket becomes the light right one, an X8 actuator an X5.
+    """
+    out = {}
+    for i, a in enumerate(catalog.modules):
+        if a.variables or a.group not in ("actuator", "bracket"):
+            continue
+        same = [j for j, b in enumerate(catalog.modules) if not b.variables and b.group == a.group
+                and output_origin(b)[1] == output_origin(a)[1]]
+        j = min(same, key=lambda k: (module_cost(catalog.modules[k], weights), k))
+        if j != i:
+            out[i] = j
+    return out
+
+
+def proposals(candidates: list[Arrangement], weights: Weights, *, shorten: bool,
+              cheapest_equivalents: bool, max_modules: int, lighter_variants: bool = False) -> list[Arrangement]:
+    """The arms derived from `candidates` (see the module docstring), deduplicated, in first-met order."""
+    if not candidates:
+        return []
+    catalog = candidates[0].catalog
+    swap = _cheapest_equivalent(catalog, weights) if cheapest_equivalents else {}
+    ends = [i for i in catalog.in_group("end_effector")]
+    links = [i for i in catalog.in_group("link")]
+    out: dict[tuple[Slot, ...], Arrangement] = {}
+
+    def add(slots: list[Slot]) -> None:
+        if cheapest_equivalents:
+            slots = [Slot(swap.get(s.index, s.index), s.values) for s in slots]
+        out.setdefault(tuple(slots), Arrangement(catalog, tuple(slots)))
+
+    lighter = _lighter_same_turn(catalog, weights) if lighter_variants else {}
+
+    def add_all(slots: list[Slot]) -> None:
+        add(slots)
+        if lighter:
+            add([Slot(lighter.get(s.index, s.index), s.values) for s in slots])
+
+    for arm in candidates:
+        add_all(list(arm.slots))
+        if not shorten:
+            continue
+        body = list(arm.slots[:-1]) if arm.is_complete else list(arm.slots)
+        for cut in range(1, len(body)):
+            prefix = body[:cut]
+            indices = [s.index for s in prefix]
+            allowed = allowed_next(catalog, indices, max_modules)
+            for e in ends:
+                if allowed[e]:
+                    add_all([*prefix, Slot(e)])
+            if len(prefix) + 2 > max_modules:
+                continue
+            for k in links:
+                if allowed[k] and not catalog.modules[k].variables:
+                    after = allowed_next(catalog, [*indices, k], max_modules)
+                    for e in ends:
+                        if after[e]:
+                            add_all([*prefix, Slot(k), Slot(e)])
+    return list(out.values())
+
+
+def lower_bound_cost(arrangement: Arrangement, weights: Weights, continuous_links: bool) -> float:
+    """Cost under `weights`; with `continuous_links`, every link counted at its lightest extension."""
+    if not continuous_links:
+        return weights.cost(arrangement)
+    lightest = weights.mass * link_mass_kg(0.0)
+    return sum(lightest if m.group == "link" else module_cost(m, weights, s.values)
+               for m, s in zip(arrangement.modules, arrangement.slots, strict=True))
+
+
+def predicted_reach(policy: Any, arrangement: Arrangement, goal: list[float]) -> float:
+    """The policy's estimate of reach (about 0..1) for a finished arm: Q(prefix, end) + the end's step cost.
+
+    With gamma = 1 the end-effector's Q-value is its step reward (minus its cost under the weights the
+    policy was trained for) plus the terminal reach reward.
+    """
+    end = arrangement.modules[-1]
+    prefix = Arrangement(arrangement.catalog, arrangement.slots[:-1])
+    q, _ = _q_and_link(policy, prefix, goal)
+    value = float(q[arrangement.slots[-1].index])
+    if not np.isfinite(value):
+        return 0.0
+    trained = getattr(policy, "weights", None) or Weights()
+    return value + module_cost(end, trained)
+
+
+def policy_search(policy: Any, goal: GoalLike, weights: Weights | None = None, *, cache: ReachCache,
+                  config: BeamConfig | None = None, rng: np.random.Generator | None = None) -> PolicySearchResult:
+    """The best reach-verified arm the policy's proposals give for `goal` (m), under `weights`."""
+    start = time.perf_counter()
+    target = validate_goal(goal)
+    goal_list = target.tolist()
+    weights = weights or Weights()
+    config = config or BeamConfig()
+    rng = rng if rng is not None else np.random.default_rng(0)
+    catalog = policy.catalog
+    max_modules = int(getattr(policy, "max_modules", catalog.max_modules))
+    ends = np.array([m.is_end_effector for m in catalog.modules])
+    ik_before = cache.ik_calls
+    tolerance = cache.tolerance_m
+
+    ranked = [a for _, a in beam_candidates(policy, goal_list, weights, config.width)]
     greedy = _greedy(policy, goal_list, max_modules, ends)
-    if greedy is not None:  # verified first, so the search is never worse than the greedy rollout
-        ranked = [(math.inf, greedy), *(t for t in ranked if t[1].slots != greedy.slots)]
+    if greedy is not None:
+        ranked = [greedy, *(a for a in ranked if a.slots != greedy.slots)]
     if not ranked:
         raise ConfigError("the policy proposed no finished arm")
+    continuous = config.fit_links and continuous_link_index(catalog) is not None
+    derived = proposals(ranked, weights, shorten=config.shorten, cheapest_equivalents=config.cheapest_equivalents,
+                        max_modules=max_modules, lighter_variants=continuous)
+    q_cache: dict[tuple[Slot, ...], float] = {}
+
+    def reach_estimate(a: Arrangement) -> float:
+        if a.slots not in q_cache:
+            q_cache[a.slots] = predicted_reach(policy, a, goal_list)
+        return q_cache[a.slots]
+
+    def rank(a: Arrangement) -> tuple[int, float]:
+        # Fitted proposals are screened by their fit (no IK); discrete ones by the learned reach estimate.
+        fitted = continuous and any(m.group == "link" for m in a.modules)
+        threshold = config.min_predicted_reach_fitted if fitted else config.min_predicted_reach
+        likely = reach_estimate(a) >= threshold
+        return (0 if likely else 1, lower_bound_cost(a, weights, continuous))
+
+    order = sorted(derived, key=rank)
+    if greedy is not None:  # verified first, so the search is never worse than the greedy rollout
+        order = [greedy, *(a for a in order if a.slots != greedy.slots)]
+
     best: tuple[float, Arrangement] | None = None
-    checks = 0
-    for _, arrangement in ranked:
-        cost = weights.cost(arrangement)
-        if best is not None and 1.0 - cost <= best[0]:
-            continue
-        if reach_excluded(arrangement, target, cache.tolerance_m):
-            continue
-        if checks >= config.max_checks:
+    checks = fits = screen_ik = 0
+    for arrangement in order:
+        if best is not None and 1.0 - lower_bound_cost(arrangement, weights, continuous) <= best[0] + 1e-12:
+            continue  # cannot beat the best verified arm
+        if checks >= config.max_checks or cache.ik_calls - ik_before + screen_ik >= config.max_ik_calls:
             break
+        proposal = arrangement
+        if arrangement is not greedy:
+            if reach_excluded(arrangement, target, tolerance) and not continuous:
+                continue
+            if fits >= config.max_fits:
+                continue
+            fits += 1
+            free = continuous and any(m.group == "link" for m in arrangement.modules)
+            fitted = fit_links(arrangement, target, tolerance_m=tolerance, rng=rng, config=config.fit,
+                               free_links=free)
+            screen_ik += fitted.starts
+            if fitted.arrangement is None:
+                continue
+            proposal = fitted.arrangement
+            if best is not None and 1.0 - weights.cost(proposal) <= best[0]:
+                continue
+        if reach_excluded(proposal, target, tolerance):
+            continue
         checks += 1
-        if cache.check(arrangement, target).reached:
-            best = (1.0 - cost, arrangement)
+        if cache.check(proposal, target).reached:
+            f = 1.0 - weights.cost(proposal)
+            if best is None or f > best[0]:
+                best = (f, proposal)
     # Nothing verified: the cheapest candidate scores best (F = -cost for a miss).
-    chosen = min((a for _, a in ranked), key=weights.cost) if best is None else best[1]
+    chosen = min(ranked, key=weights.cost) if best is None else best[1]
     evaluation = cache.evaluation(chosen, target, weights)
-    return PolicySearchResult(evaluation, len(ranked), checks, cache.ik_calls - ik_before,
-                              time.perf_counter() - start)
+    return PolicySearchResult(evaluation, len(ranked), checks, cache.ik_calls - ik_before + screen_ik,
+                              time.perf_counter() - start, len(derived), fits)
