@@ -41,6 +41,8 @@ def celery_config(settings: Settings) -> dict[str, Any]:
                                   "socket_timeout": max(settings.publish_timeout_s, 5.0)})
     return {
         "broker_url": settings.celery_broker_url,
+        # The embedded broker is kombu's filesystem transport with atomic writes (app/core/fs_broker.py).
+        "broker_transport": "app.core.fs_broker:Transport" if settings.embedded_broker else None,
         "broker_connection_retry_on_startup": True,
         "broker_connection_timeout": settings.publish_timeout_s,
         "broker_transport_options": transport_options,
