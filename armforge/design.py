@@ -19,6 +19,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
+
 from armforge.arrangement import Arrangement
 from armforge.catalog import Catalog, load_catalog
 from armforge.errors import PolicyError
@@ -26,8 +28,12 @@ from armforge.objective import Evaluation, Weights, evaluate
 from armforge.reach import ReachChecker, validate_goal
 from armforge.training import PolicyArtifact, load_policy
 
-DEFAULT_POLICY = "hebi-x-dqn"
-"""The shipped policy `design` uses when none is named."""
+DEFAULT_POLICY = "hebi-x-dqn+search"
+"""The designer `design` uses when none is named: the shipped hebi-x DQN guiding a verified search."""
+
+SEARCH_SUFFIX = "+search"
+"""A policy name or path ending in this runs policy-guided search (armforge.policy_search) instead of
+the greedy rollout: `hebi-x-dqn+search`. The plain name (`hebi-x-dqn`) stays the greedy designer."""
 
 
 class Designer(Protocol):
@@ -110,7 +116,7 @@ def resolve_policy(policy: str | Path | None, catalog: str | None = None) -> tup
     With no policy but a catalog, the shipped `<catalog>-dqn` is used when there is one.
     """
     if policy is None:
-        name = DEFAULT_POLICY if catalog in (None, "hebi-x") else f"{catalog}-dqn"
+        name = DEFAULT_POLICY.removesuffix(SEARCH_SUFFIX) if catalog in (None, "hebi-x") else f"{catalog}-dqn"
         if name not in shipped_policies():
             raise PolicyError(f"no shipped policy for catalog {catalog!r} (shipped: "
                               f"{', '.join(shipped_policies()) or 'none'}); give one with --policy PATH")
@@ -147,21 +153,46 @@ def load_designer(path: Path, catalog: Catalog | None = None) -> tuple[Designer,
     return designer, artifact
 
 
+def split_search(policy: str | Path | None) -> tuple[str | Path | None, bool]:
+    """(the policy without a `+search` suffix, whether search was asked for); None means the default."""
+    if policy is None:
+        return None, DEFAULT_POLICY.endswith(SEARCH_SUFFIX)
+    text = str(policy)
+    if text.endswith(SEARCH_SUFFIX):
+        base = text.removesuffix(SEARCH_SUFFIX)
+        return (Path(base) if isinstance(policy, Path) else base), True
+    return policy, False
+
+
 def design(goal: Sequence[float], weights: Weights | None = None, *, policy: str | Path | None = None,
-           checker: ReachChecker | None = None, catalog: str | None = None) -> Design:
+           checker: ReachChecker | None = None, catalog: str | None = None, search: bool | None = None) -> Design:
     """Design an arm for `goal` (m) with a trained policy, verified by the reach check.
 
     `catalog` (a name or path) must be the catalog the policy was trained for (PolicyError otherwise).
+    `search`: run policy-guided search (the policy's proposals, cheapest verified first, under these
+    `weights`) instead of the greedy rollout; None: search for the default designer and for names or
+    paths ending in `+search`, greedy otherwise.
     """
     target = validate_goal(goal)
     weights = weights or Weights()
     expected = load_catalog(catalog) if catalog is not None else None
-    name, path = resolve_policy(policy, None if expected is None else expected.name)
+    base, wants_search = split_search(policy)
+    use_search = wants_search if search is None else search
+    name, path = resolve_policy(base, None if expected is None else expected.name)
     designer, artifact = load_designer(path, expected)
-    arrangement = designer.greedy(target.tolist(), weights)
-    if not arrangement.slots:
-        raise PolicyError(f"policy {name!r} proposed no module at all for goal {target.tolist()}")
-    evaluation = evaluate(arrangement, target, weights, checker=checker)
-    info = PolicyInfo(name, artifact.algorithm, artifact.sha256, str(path), designer.catalog.name,
+    algorithm = artifact.algorithm
+    if use_search:
+        from armforge.policy_search import policy_search
+        from armforge.search import ReachCache
+
+        cache = ReachCache(checker, rng=np.random.default_rng(0))
+        evaluation = policy_search(designer, target, weights, cache=cache).evaluation
+        name, algorithm = name + SEARCH_SUFFIX, algorithm + SEARCH_SUFFIX
+    else:
+        arrangement = designer.greedy(target.tolist(), weights)
+        if not arrangement.slots:
+            raise PolicyError(f"policy {name!r} proposed no module at all for goal {target.tolist()}")
+        evaluation = evaluate(arrangement, target, weights, checker=checker)
+    info = PolicyInfo(name, algorithm, artifact.sha256, str(path), designer.catalog.name,
                       artifact.metadata.get("command"))
     return Design(evaluation, info)

@@ -52,7 +52,7 @@ def test_unreachable_goal_is_a_result_not_an_error(policy_path: Path) -> None:
 
 
 def test_shipped_default_policy_designs_for_hebi_x() -> None:
-    assert DEFAULT_POLICY in shipped_policies()
+    assert DEFAULT_POLICY.removesuffix("+search") in shipped_policies()
     result = design([0.3, 0.2, 0.2])
     data = result.to_json()
     assert data["arrangement"]["catalog"] == "hebi-x" and data["policy"]["name"] == DEFAULT_POLICY
@@ -66,8 +66,8 @@ def test_bad_policy_inputs_are_refused(policy_path: Path, tmp_path: Path) -> Non
         design(GOAL, policy=tmp_path / "missing.pt")
     with pytest.raises(PolicyError, match="trained for catalog 'paper-mini'"):
         design(GOAL, policy=policy_path, catalog="hebi-x")
-    with pytest.raises(PolicyError, match="no shipped policy for catalog 'paper-mini'"):
-        resolve_policy(None, "paper-mini")
+    with pytest.raises(PolicyError, match="no shipped policy for catalog 'no-such'"):
+        resolve_policy(None, "no-such")
     with pytest.raises(GoalError):
         design([float("nan"), 0, 0], policy=policy_path)
 

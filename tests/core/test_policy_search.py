@@ -1,0 +1,80 @@
+"""Policy-guided search: link fitting, derived proposals, and the `+search` designer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from armforge.arrangement import Arrangement
+from armforge.catalog import load_catalog
+from armforge.design import design
+from armforge.kinematics import end_effector_position
+from armforge.link_fit import fit_links
+from armforge.objective import Weights
+from armforge.policy_search import proposals
+from armforge.reach import ReachChecker
+
+HEBI = load_catalog("hebi-x")
+TWO_JOINTS = ["X5-1", "X5-light-right", "X5-1", "X5-link-0.5", "gripper"]
+
+
+@pytest.mark.parametrize("goal", [[0.33, -0.09, 0.27], [-0.22, -0.34, 0.48], [0.46, 0.22, 0.27]])
+def test_fitted_links_reach_and_are_lighter_than_the_preset(goal: list[float]) -> None:
+    preset = Arrangement.from_names(HEBI, TWO_JOINTS)
+    fit = fit_links(preset, np.array(goal), tolerance_m=0.02, rng=np.random.default_rng(0))
+    assert fit.arrangement is not None and fit.starts >= 1
+    link = fit.arrangement.slots[3]
+    assert HEBI.modules[link.index].variables and 0.0 <= link.values[0] <= 0.75
+    fit.arrangement.validate()
+    # The fit is only a proposal: the real reach check (its own IK starts) must confirm it.
+    with ReachChecker() as checker:
+        result = checker.check(fit.arrangement, goal)
+        assert result.reached
+        tip = checker.measure(fit.arrangement, result.joint_angles)
+    assert float(np.linalg.norm(tip - np.array(goal))) < 0.02
+    assert fit.arrangement.mass_kg < preset.mass_kg + 0.4 * 0.25
+
+
+def test_a_fit_that_cannot_reach_proposes_nothing() -> None:
+    one_joint = Arrangement.from_names(HEBI, ["X5-1", "X5-link-0.5", "gripper"])
+    fit = fit_links(one_joint, np.array([0.1, 0.1, 0.5]), tolerance_m=0.02, rng=np.random.default_rng(0))
+    assert fit.arrangement is None and fit.error_m > 0.02
+
+
+def test_joint_only_screen_keeps_the_arm() -> None:
+    arm = Arrangement.from_names(HEBI, TWO_JOINTS)
+    reachable = end_effector_position(arm, [0.7, -0.4])
+    fit = fit_links(arm, reachable, tolerance_m=0.02, rng=np.random.default_rng(0), free_links=False)
+    assert fit.arrangement is arm
+
+
+def test_proposals_are_valid_shorter_and_cheapest_equivalent() -> None:
+    long_arm = Arrangement.from_names(HEBI, ["X5-9", "X5-light-right", "X8-16", "X5-link-0.5", "X5-4",
+                                            "X5-link-0.25", "gripper"])
+    derived = proposals([long_arm], Weights(), shorten=True, cheapest_equivalents=True, max_modules=10)
+    for arm in derived:
+        arm.validate()
+        assert arm.is_complete
+    names = [a.names for a in derived]
+    # X5-9 and X5-1 share kinematics (X8-16 and X8-3 too): the cheaper one is always proposed instead.
+    assert all("X5-9" not in n and "X8-16" not in n for n in names)
+    assert ["X5-1", "X5-light-right", "X8-3", "X5-link-0.5", "gripper"] in names
+    assert any(len(n) < len(long_arm) for n in names)
+
+
+def test_search_designer_is_selectable_by_name_and_never_worse_than_greedy() -> None:
+    goal = [-0.38, 0.17, 0.32]
+    greedy = design(goal, policy="hebi-x-dqn")
+    searched = design(goal, policy="hebi-x-dqn+search")
+    assert greedy.policy.name == "hebi-x-dqn" and greedy.policy.algorithm == "dqn"
+    assert searched.policy.name == "hebi-x-dqn+search" and searched.policy.algorithm == "dqn+search"
+    assert searched.evaluation.objective >= greedy.evaluation.objective
+    data = searched.to_json()
+    arm = searched.evaluation.arrangement
+    assert data["objective"] == pytest.approx(data["reached"] - 0.025 * arm.n_joints - 0.1 * arm.mass_kg)
+    if searched.reached:
+        tip = ReachChecker().measure(arm, searched.evaluation.reach.joint_angles)
+        assert float(np.linalg.norm(tip - np.array(goal))) < 0.02
+    # The user's weights change the search's choice measure: a heavy mass weight still gives a valid design.
+    heavy = design(goal, Weights(joints=0.0, mass=0.3), policy="hebi-x-dqn+search")
+    assert heavy.evaluation.weights.mass == 0.3
