@@ -133,8 +133,8 @@ class HybridConfig:
     """Episodes between checkpoints (one is always written at the end)."""
     tolerance_m: float = DEFAULT_TOLERANCE_M
     """Reach tolerance eps_p in m."""
-    ik_restarts: int = 2
-    """Random IK restarts per reach check during training (designs are re-verified with the default)."""
+    ik_restarts: int = 6
+    """Random IK restarts per reach check during training (2 made reachable arms look unreachable to the DQN)."""
     ik_rounds: int = 6
     """IK + reset rounds per start during training."""
     stats_window: int = 100
@@ -293,6 +293,10 @@ class HybridPolicy:
         With `finish`, the last free slot may only take an end-effector.
         """
         del weights
+        with single_thread():
+            return self._greedy(goal, finish)
+
+    def _greedy(self, goal: Sequence[float], finish: bool) -> Arrangement:
         arrangement = Arrangement(self.catalog, ())
         ends = np.array([m.is_end_effector for m in self.catalog.modules])
         while True:

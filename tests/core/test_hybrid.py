@@ -34,7 +34,7 @@ def test_config_refuses_bad_values() -> None:
 
 def test_hybrid_improves_on_a_fixed_goal(tmp_path: Path) -> None:
     """Random arms rarely reach the goal; after a short joint training the greedy arm does, and is light."""
-    result = train_hybrid(catalog="hebi-x", episodes=260, seed=0, weights=Weights(), goal=GOAL,
+    result = train_hybrid(catalog="hebi-x", episodes=300, seed=0, weights=Weights(), goal=GOAL,
                           hyperparameters={"random_episodes": 60, "temperature_decay": 60.0,
                                            "validate_every": 1000, "checkpoint_every": 1000},
                           out_dir=tmp_path)

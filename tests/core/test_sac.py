@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -98,9 +99,12 @@ def test_resume_continues_exactly(tmp_path: Path) -> None:
     resumed = _train(tmp_path / "split", 40, resume=True, random_steps=20)
     for name in straight:
         torch.testing.assert_close(straight[name], resumed[name], rtol=0, atol=0)
-    lines = (tmp_path / "split" / "metrics.jsonl").read_text().splitlines()
-    straight_lines = (tmp_path / "straight" / "metrics.jsonl").read_text().splitlines()
-    assert len(lines) == len(straight_lines)
+    def episodes(run: str) -> list[str]:
+        lines = (tmp_path / run / "metrics.jsonl").read_text().splitlines()
+        return [line for line in lines if "validation" not in json.loads(line)]
+
+    # the same episode records; the split run also validated at its stop (episode 20)
+    assert episodes("split") == episodes("straight")
 
 
 def test_resume_refuses_other_hyperparameters(tmp_path: Path) -> None:
