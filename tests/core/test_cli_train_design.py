@@ -64,7 +64,8 @@ BAD_DESIGN = [
     (["--goal", "0.1", "0.1", "0.1", "--policy", "no-such-policy"], "unknown policy"),
     (["--goal", "0.1", "0.1", "0.1", "--policy", "/missing/p.pt"], "does not exist"),
     (["--goal", "0.1", "0.1", "0.1", "--catalog", "nope"], "unknown catalog"),
-    (["--goal", "0.1", "0.1", "0.1", "--catalog", "paper-mini"], "no shipped policy"),
+    (["--goal", "0.1", "0.1", "0.1", "--policy", "paper-mini-dqn", "--catalog", "hebi-x"],
+     "trained for catalog 'paper-mini'"),
     (["--goals", "/missing/goals.json"], "No such file"),
 ]
 
