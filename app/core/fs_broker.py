@@ -21,7 +21,9 @@ from kombu.utils.json import dumps
 
 
 class Channel(filesystem.Channel):
-    def _put(self, queue: str, payload: Any, **kwargs: Any) -> None:
+    # kombu's own AbstractChannel._put(queue, message) and filesystem.Channel._put(queue, payload, **kwargs)
+    # disagree, so no signature satisfies both supertypes.
+    def _put(self, queue: Any, payload: Any, **kwargs: Any) -> None:  # type: ignore[override]
         """Put a message on `queue`: write a hidden temporary file, then rename it into the queue."""
         name = f"{int(round(monotonic() * 1000))}_{uuid.uuid4()}.{queue}.msg"
         final = os.path.join(self.data_folder_out, name)
