@@ -77,7 +77,7 @@ class BodySizeLimit:
         await self.app(scope, replay, send)
 
 
-def _openapi(app: FastAPI) -> dict[str, Any]:
+def _openapi(app: FastAPI, settings: Settings) -> dict[str, Any]:
     if app.openapi_schema:
         return app.openapi_schema
     schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
@@ -93,8 +93,42 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
                     "application/problem+json": {"schema": {"$ref": "#/components/schemas/Problem"}}}}
     for unused in ("HTTPValidationError", "ValidationError"):
         components.pop(unused, None)
+    _add_links(schema)
+    # The episode cap is a setting; the schema states this server's value so clients can see it.
+    episodes = components.get("TrainingJobCreate", {}).get("properties", {}).get("episodes")
+    if episodes is not None:
+        episodes["maximum"] = settings.max_episodes
     app.openapi_schema = schema
     return schema
+
+
+# OpenAPI links (what a client, and Schemathesis's stateful tests, follow after a 202):
+# (path, method, status) -> {link name: (target path, target method, {parameter: runtime expression})}.
+LINKS: dict[tuple[str, str, str], dict[str, tuple[str, str, dict[str, str]]]] = {
+    ("/designs", "post", "202"): {
+        name: (f"/designs/{{design_id}}{suffix}", "get", {"design_id": "$response.body#/id"})
+        for name, suffix in (("ReadDesign", ""), ("ReadUrdf", "/urdf"), ("ReadImage", "/image.png"),
+                             ("ReadThumbnail", "/thumbnail.png"))},
+    ("/training-jobs", "post", "202"): {
+        "ReadTrainingJob": ("/training-jobs/{job_id}", "get", {"job_id": "$response.body#/id"}),
+        "CancelTrainingJob": ("/training-jobs/{job_id}/cancel", "post", {"job_id": "$response.body#/id"}),
+    },
+    ("/training-jobs/{job_id}/cancel", "post", "202"): {
+        "ReadCancelledJob": ("/training-jobs/{job_id}", "get", {"job_id": "$response.body#/id"}),
+    },
+}
+
+
+def _add_links(schema: dict[str, Any]) -> None:
+    paths = schema.get("paths", {})
+    for (path, method, status), links in LINKS.items():
+        response = paths.get(path, {}).get(method, {}).get("responses", {}).get(status)
+        if response is None:
+            continue
+        response["links"] = {
+            name: {"operationId": paths[target][target_method]["operationId"], "parameters": parameters}
+            for name, (target, target_method, parameters) in links.items()
+            if target_method in paths.get(target, {})}
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -119,7 +153,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_problem_handlers(app)
     for router in (designs.router, training_jobs.router, policies.router, health.router):
         app.include_router(router)
-    app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
+    app.openapi = lambda: _openapi(app, settings)  # type: ignore[method-assign]
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     if FRONTEND_DIR.is_dir():
         app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True), name="frontend")

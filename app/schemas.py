@@ -11,7 +11,7 @@ import math
 import re
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictInt, field_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictInt, field_validator
 
 from armforge.objective import MAX_WEIGHT
 from armforge.reach import GOAL_BOUND_M
@@ -25,11 +25,27 @@ NAME_PATTERN = r"^[a-z0-9][a-z0-9._-]{0,63}$"
 POLICY_REF_PATTERN = re.compile(
     r"^(?P<name>[a-z0-9][a-z0-9._-]{0,63})(?:@(?P<version>[0-9]{1,9})|:(?P<alias>[a-z0-9][a-z0-9._-]{0,63}))?$")
 
+POLICY_REF_JSON_PATTERN = r"^[a-z0-9][a-z0-9._-]{0,63}(@[0-9]{1,9}|:[a-z0-9][a-z0-9._-]{0,63})?$"
+"""The same rule without Python's named groups, for the OpenAPI schema (ECMA-262 regular expressions)."""
+
 Coordinate = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-GOAL_BOUND_M, le=GOAL_BOUND_M)]
 Weight = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0.0, le=MAX_WEIGHT)]
+
+
+def _integral(value: Any) -> Any:
+    """JSON has one number type: 5.0 is the integer 5 (JSON Schema agrees); 5.5 stays a float and is refused."""
+    if isinstance(value, float) and value.is_integer() and abs(value) < 2**63:
+        return int(value)
+    return value
+
+
+JsonInt = Annotated[int, BeforeValidator(_integral)]
+"""An integer request field: strict (no strings, no bools, no 5.5) but 5.0 counts as 5."""
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 DesignStatus = Literal["queued", "running", "succeeded", "failed"]
-HyperValue = StrictBool | StrictInt | Annotated[float, Field(strict=True, allow_inf_nan=False)] | str
+HYPERPARAMETER_NAME_PATTERN = r"^[a-z_][a-z0-9_]{0,63}$"
+HyperValue = StrictBool | StrictInt | Annotated[float, Field(strict=True, allow_inf_nan=False)] | Annotated[
+    str, Field(max_length=200)]
 
 
 class StrictModel(BaseModel):
@@ -56,6 +72,7 @@ class DesignCreate(StrictModel):
     goal: Goal
     weights: WeightsIn = Field(default_factory=WeightsIn)
     policy: str | None = Field(None, max_length=140, examples=["dqn", "dqn@1", "dqn:default"],
+                               json_schema_extra={"pattern": POLICY_REF_JSON_PATTERN},
                                description="'name' (its default alias, else its latest version), "
                                            "'name@version' or 'name:alias'; omitted: the default policy")
 
@@ -126,15 +143,25 @@ class DesignsPublic(BaseModel):
     next_cursor: str | None = None
 
 
+def _catalog_names(schema: dict[str, Any]) -> None:
+    """Documents the built-in catalog names as an enum (read when the schema is generated, not at import)."""
+    from armforge.catalog import builtin_catalogs
+
+    schema["enum"] = sorted(builtin_catalogs())
+
+
 class TrainingJobCreate(StrictModel):
     """A training job request."""
 
     algorithm: Literal["dqn", "sac-relaxed", "hybrid"]
-    catalog: str = Field("hebi-x", max_length=100, description="A built-in catalog name")
-    episodes: int = Field(ge=1, description="Training episodes (capped by the server, see 422 detail)")
-    seed: int = Field(0, ge=0, le=2**31 - 1)
+    catalog: str = Field("hebi-x", max_length=100, description="A built-in catalog name",
+                         json_schema_extra=_catalog_names)
+    episodes: JsonInt = Field(ge=1, description="Training episodes (capped by the server, see 422 detail)")
+    seed: JsonInt = Field(0, ge=0, le=2**31 - 1)
     weights: WeightsIn = Field(default_factory=WeightsIn)
-    hyperparameters: dict[str, HyperValue] = Field(default_factory=dict, max_length=64)
+    hyperparameters: dict[str, HyperValue] = Field(
+        default_factory=dict, max_length=64,
+        json_schema_extra={"propertyNames": {"pattern": HYPERPARAMETER_NAME_PATTERN}})
     policy_name: str | None = Field(None, pattern=NAME_PATTERN,
                                     description="Registry name for the trained policy (default: the algorithm)")
 
@@ -142,7 +169,7 @@ class TrainingJobCreate(StrictModel):
     @classmethod
     def _short_values(cls, value: dict[str, Any]) -> dict[str, Any]:
         for key, item in value.items():
-            if not re.match(r"^[a-z_][a-z0-9_]{0,63}$", key):
+            if not re.match(HYPERPARAMETER_NAME_PATTERN, key):
                 raise ValueError(f"hyperparameter name {key!r} is not a lower-case identifier")
             if isinstance(item, str) and len(item) > 200:
                 raise ValueError(f"hyperparameter {key!r} is longer than 200 characters")
@@ -247,7 +274,7 @@ class PoliciesPublic(BaseModel):
 
 
 class AliasUpdate(StrictModel):
-    version: int = Field(ge=1)
+    version: JsonInt = Field(ge=1)
 
 
 class Health(BaseModel):

@@ -1,0 +1,134 @@
+"""Property-based fuzzing of the whole API with Schemathesis, against the app's own OpenAPI schema.
+
+Every operation in the schema gets generated valid (positive) and invalid (negative) requests:
+bodies, path parameters, queries and headers. The stateful test follows the declared OpenAPI links
+(POST /designs -> GET /designs/{id}, its URDF and pictures; POST /training-jobs -> GET and cancel).
+Checks (Schemathesis's defaults): no 5xx; status code, content type, headers and body conform to
+what the schema declares; invalid data is rejected and valid data accepted. Examples are bounded and
+derandomized so the file takes about a minute on two cores and fails the same way twice.
+
+The operations are read from the live schema inside the test (schemathesis' pytest fixture loader
+does not work with pytest 9), so an operation added later is fuzzed without touching this file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import pytest
+import schemathesis
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.errors import Unsatisfiable
+from schemathesis import GenerationMode
+from schemathesis.checks import ignored_auth
+from schemathesis.core.failures import FailureGroup
+
+from app.services.designs import encode_cursor
+from tests.reliability.conftest import SeededApp
+
+EXAMPLES = {GenerationMode.POSITIVE: 60, GenerationMode.NEGATIVE: 30}
+"""Examples per operation and mode (about 16 operations)."""
+
+KNOWN_POLICY_REFS = ["fuzz-dqn", "fuzz-dqn@1", "fuzz-dqn:default"]
+"""References to what tests/reliability/conftest.py registers."""
+
+FUZZ_SETTINGS = {"deadline": None, "derandomize": True, "database": None,
+                 "suppress_health_check": list(HealthCheck)}
+
+
+def use_real_references(case: schemathesis.Case, last_id: int, policy: str) -> None:
+    """Swap in real values where validity depends on the database rather than the schema.
+
+    A cursor is a token the API issued; a policy reference names a registered policy; an alias
+    points at an existing version. Valid (positive) requests carry real ones; negative mode still
+    sends garbage for each.
+    """
+    if case.query and "cursor" in case.query:
+        case.query["cursor"] = encode_cursor(last_id)
+    if isinstance(case.body, dict) and isinstance(case.body.get("policy"), str):
+        case.body["policy"] = policy
+    if isinstance(case.body, dict) and case.operation.path.endswith("/aliases/{alias}"):
+        case.body["version"] = 1
+
+
+@pytest.fixture(scope="module")
+def api_schema(seeded_app: SeededApp) -> schemathesis.BaseSchema:
+    return schemathesis.openapi.from_asgi("/openapi.json", seeded_app.app)
+
+
+def operations(api_schema: schemathesis.BaseSchema) -> list[schemathesis.APIOperation]:
+    found = [result.ok() for result in api_schema.get_all_operations()]
+    assert len(found) >= 16, [op.label for op in found]
+    return found
+
+
+@pytest.mark.parametrize("mode", list(EXAMPLES), ids=str)
+def test_every_operation_conforms_to_its_schema(api_schema: schemathesis.BaseSchema, seeded_app: SeededApp,
+                                                mode: GenerationMode) -> None:
+    # A valid key on every request so the authorised paths get fuzzed past the 401 (refusals of missing
+    # and wrong keys have their own test, tests/reliability/test_security.py).
+    headers = {"X-API-Key": seeded_app.api_key}
+    failures: dict[str, str] = {}
+    fuzzed: list[str] = []
+    for operation in operations(api_schema):
+
+        @given(case=operation.as_strategy(generation_mode=mode), last_id=st.integers(1, 2**40),
+               policy=st.sampled_from(KNOWN_POLICY_REFS))
+        @settings(max_examples=EXAMPLES[mode], **FUZZ_SETTINGS)  # type: ignore[arg-type]
+        def fuzz(case: schemathesis.Case, last_id: int, policy: str) -> None:
+            if mode.is_positive:
+                use_real_references(case, last_id, policy)
+            # ignored_auth is left out: the valid key sent here would mask its probe. Missing and wrong
+            # keys are refused for every operation in tests/reliability/test_security.py.
+            case.call_and_validate(headers=headers, excluded_checks=[ignored_auth])
+
+        try:
+            fuzz()
+            fuzzed.append(operation.label)
+        except Unsatisfiable:  # nothing to make invalid (no parameters, no body): GET /healthz, ...
+            assert not mode.is_positive, operation.label
+        except FailureGroup as exc:
+            failures[operation.label] = str(exc)[:3000]
+    assert len(fuzzed) >= (16 if mode.is_positive else 10), fuzzed
+    assert not failures, "\n\n".join(f"{label}:\n{text}" for label, text in failures.items())
+
+
+def run_state_machine(api_schema: schemathesis.BaseSchema, api_key: str, scenarios: int) -> list[tuple[str, int]]:
+    """Run Schemathesis's link-following state machine; returns (operation, status) for every call."""
+    calls: list[tuple[str, int]] = []
+
+    class Machine(api_schema.as_state_machine()):  # type: ignore[misc]
+        def before_call(self, case: schemathesis.Case) -> None:
+            if case.meta is None or case.meta.generation.mode.is_positive:
+                digest = int(hashlib.sha256(repr(case.body).encode()).hexdigest(), 16)
+                use_real_references(case, 1 + digest % 1000, KNOWN_POLICY_REFS[digest % len(KNOWN_POLICY_REFS)])
+
+        def get_call_kwargs(self, case: schemathesis.Case) -> dict[str, object]:
+            return {"headers": {"X-API-Key": api_key}}
+
+        def after_call(self, response: object, case: schemathesis.Case) -> None:
+            super().after_call(response, case)
+            calls.append((case.operation.label, getattr(response, "status_code", 0)))
+
+        def validate_response(self, response: object, case: schemathesis.Case,
+                              additional_checks: object = None, **kwargs: object) -> None:
+            case.validate_response(response, excluded_checks=[ignored_auth], transport_kwargs=kwargs or None)
+
+    Machine.run(settings=settings(max_examples=scenarios, stateful_step_count=6,  # type: ignore[arg-type]
+                                  **FUZZ_SETTINGS))
+    return calls
+
+
+def test_submit_then_poll_links_conform(api_schema: schemathesis.BaseSchema, seeded_app: SeededApp) -> None:
+    assert api_schema.statistic.transitions.total >= 7, "the submit -> poll links are not in the OpenAPI schema"
+    calls = run_state_machine(api_schema, seeded_app.api_key, scenarios=40)
+    # The links were followed: a design submitted, then read back by its new id.
+    assert ("POST /designs", 202) in calls and ("GET /designs/{design_id}", 200) in calls, sorted(set(calls))
+    # Schemathesis starts from POST /training-jobs only when no likelier root exists (it takes
+    # policy_name for a reference to a resource nothing produces), so that slice runs on its own.
+    slice_ = api_schema.include(path_regex="^/training-jobs").exclude(method="GET", path="/training-jobs")
+    training = run_state_machine(slice_, seeded_app.api_key, scenarios=20)
+    for step in (("POST /training-jobs", 202), ("GET /training-jobs/{job_id}", 200),
+                 ("POST /training-jobs/{job_id}/cancel", 202)):
+        assert step in training, sorted(set(training))
