@@ -80,10 +80,14 @@ def run_design(settings: Settings, design_id: int) -> str:
         goal, weights = list(row.goal_m), dict(row.weights)
         policy_path: Path | None = None
         version_label: dict[str, Any] | None = None
+        # A DQN guides a verified search (armforge.policy_search): 98.8 % of held-out goals reached
+        # against 82 % for its greedy rollout, at ~0.2 s instead of ~0.05 s (docs/BENCHMARKS.md).
+        use_search = False
         if row.policy_version_id is not None:
             version = session.get(PolicyVersion, row.policy_version_id)
             assert version is not None  # a foreign key
             version_label = {"name": version.policy.name, "version": version.version}
+            use_search = version.algorithm == "dqn"
             try:
                 policy_path = artifact_path(session=session, sha256=version.sha256,
                                             cache_dir=settings.artifact_cache_dir)
@@ -99,7 +103,7 @@ def run_design(settings: Settings, design_id: int) -> str:
         try:
             from armforge.design import design
 
-            result = design(goal, Weights(**weights), policy=policy_path).to_json()
+            result = design(goal, Weights(**weights), policy=policy_path, search=use_search).to_json()
         except ArmforgeError as exc:
             finish(settings, Design, design_id, owner, "failed", error=_reason(exc))
             return "failed"
