@@ -12,7 +12,7 @@ import json
 import platform
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import date
 from pathlib import Path
 from typing import Any
@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from armforge.catalog import Catalog, load_catalog
+from armforge.errors import ConfigError
 from armforge.objective import Weights
 from armforge.training import train
 from armforge.urdf import COLOURS
@@ -28,6 +29,8 @@ PAPER_POSITIVE_EPISODE = 500
 """The paper: total reward turns positive after roughly 500 episodes (Figs. 2 and 3)."""
 SMOOTHING = 50
 """Episodes in the moving average drawn over the raw per-episode returns."""
+RUNS_INDEX = "reproduce-runs.json"
+"""File in the runs folder recording which runs a reproduction made (for --plot-only)."""
 
 
 @dataclass(frozen=True)
@@ -136,13 +139,14 @@ _SHORT = {"light": "L", "heavy": "H", "right": "R", "left": "L", "inside": "in",
 
 
 def short_name(name: str) -> str:
-    """A label that fits in a block: 'X5-heavy-right-inside' -> 'HRin', 'X5-link-0.25' -> '.25'."""
+    """A label that fits in a block: 'X5-heavy-right-inside' -> 'HRin', 'X5-link-0.25' -> '0.25 m'."""
     parts = name.split("-")
     if len(parts) >= 3 and parts[1] in ("light", "heavy"):
         return "".join(_SHORT.get(p, p) for p in parts[1:])
     if len(parts) >= 2 and parts[1] == "link":
-        rest = "-".join(parts[2:]).replace("twist", "t").replace("0.", ".")
-        return rest or "link"
+        if len(parts) < 3:
+            return "link"
+        return f"{parts[2]} m" + ("\ntwist" if "twist" in parts[3:] else "")
     if name == "gripper":
         return "grip"
     return name if len(name) <= 6 else name[:6]
@@ -189,7 +193,7 @@ def plot_validation_strip(runs: Sequence[Run], goal_index: int, path: Path, cata
             ax.add_patch(Rectangle((x, y + 0.12), width - 0.06, 0.76, color=COLOURS[group][:3], ec="black", lw=0.6))
             label = short_name(name)
             if not isinstance(module, str) and "extension_m" in module:
-                label = f"{module['extension_m']:.2f}"
+                label = f"{module['extension_m']:.2f} m"
             ax.text(x + (width - 0.06) / 2, y + 0.5, label, ha="center", va="center", fontsize=7,
                     color="white" if group in ("actuator", "link") else "black")
             x += width
@@ -231,24 +235,49 @@ class Settings:
     sac_hyperparameters: dict[str, Any] = field(default_factory=dict)
 
 
-def reproduce(settings: Settings, log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Train every trial, draw the figures, write RESULTS.md; returns the summary figures."""
+def reproduce(settings: Settings, log: Callable[[str], None] = print, *, plot_only: bool = False) -> dict[str, Any]:
+    """Train every trial, draw the figures, write RESULTS.md; returns the summary figures.
+
+    With `plot_only`, the runs recorded by the last full reproduction in `runs_dir` are redrawn
+    (their settings and wall times included) without training again.
+    """
     catalog = load_catalog(settings.catalog)
     started = time.perf_counter()
     runs: dict[str, list[Run]] = {"dqn": [], "sac-relaxed": []}
     plan = (("dqn", settings.dqn_episodes, settings.dqn_hyperparameters),
             ("sac-relaxed", settings.sac_episodes, settings.sac_hyperparameters))
-    for algorithm, episodes, hyperparameters in plan:
-        for trial in range(settings.trials):
-            seed = settings.seed + trial
-            out = settings.runs_dir / f"{algorithm}-seed{seed}"
-            log(f"training {algorithm} trial {trial + 1}/{settings.trials} (seed {seed}, {episodes} episodes)")
-            t0 = time.perf_counter()
-            result = train(algorithm, catalog=settings.catalog, episodes=episodes, seed=seed, weights=Weights(),
-                           hyperparameters=hyperparameters or None, out_dir=out)
-            wall = time.perf_counter() - t0
-            runs[algorithm].append(read_run(algorithm, trial, seed, result.metrics_path, wall, result.summary))
-            log(f"  done in {wall:.0f} s")
+    index_path = settings.runs_dir / RUNS_INDEX
+    if plot_only:
+        if not index_path.exists():
+            raise ConfigError(f"--plot-only: no earlier runs recorded in {index_path}; run without it first")
+        recorded = json.loads(index_path.read_text(encoding="utf-8"))
+        for item in recorded["runs"]:
+            runs[item["algorithm"]].append(read_run(item["algorithm"], item["trial"], item["seed"],
+                                                    Path(item["metrics"]), item["wall_s"], item["summary"]))
+        started -= float(recorded["training_wall_s"])
+        settings = replace(settings, **{k: v for k, v in recorded["settings"].items() if k != "catalog"})
+    else:
+        index: list[dict[str, Any]] = []
+        for algorithm, episodes, hyperparameters in plan:
+            for trial in range(settings.trials):
+                seed = settings.seed + trial
+                out = settings.runs_dir / f"{algorithm}-seed{seed}"
+                log(f"training {algorithm} trial {trial + 1}/{settings.trials} (seed {seed}, {episodes} episodes)")
+                t0 = time.perf_counter()
+                result = train(algorithm, catalog=settings.catalog, episodes=episodes, seed=seed,
+                               weights=Weights(), hyperparameters=hyperparameters or None, out_dir=out)
+                wall = time.perf_counter() - t0
+                summary = {k: v for k, v in result.summary.items() if k != "validation"}
+                runs[algorithm].append(read_run(algorithm, trial, seed, result.metrics_path, wall, summary))
+                index.append({"algorithm": algorithm, "trial": trial, "seed": seed, "wall_s": wall,
+                              "metrics": str(result.metrics_path), "summary": summary})
+                log(f"  done in {wall:.0f} s")
+        index_path.write_text(json.dumps({
+            "runs": index, "training_wall_s": time.perf_counter() - started,
+            "settings": {"trials": settings.trials, "dqn_episodes": settings.dqn_episodes,
+                         "sac_episodes": settings.sac_episodes, "seed": settings.seed,
+                         "dqn_hyperparameters": settings.dqn_hyperparameters,
+                         "sac_hyperparameters": settings.sac_hyperparameters}}), encoding="utf-8")
     out = settings.out_dir
     plot_rewards(runs["dqn"], out / "fig2_dqn_rewards.png",
                  title=f"Figure 2: DQN total reward per episode ({catalog.name}, {settings.trials} trials)",

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from armforge.cli import main
+from armforge.errors import ConfigError
 from armforge.reproduce import Run, Settings, first_positive_episode, moving_average, reproduce, short_name
 
 
@@ -31,7 +32,8 @@ def test_first_positive_episode_needs_the_mean_to_stay_positive() -> None:
 def test_short_names_fit_a_block() -> None:
     assert short_name("X5-heavy-right-inside") == "HRin"
     assert short_name("X5-light-left") == "LL"
-    assert short_name("X5-link-0.25-twist") == ".25-t"
+    assert short_name("X5-link-0.25-twist") == "0.25 m\ntwist"
+    assert short_name("X5-link-0.5") == "0.5 m"
     assert short_name("gripper") == "grip"
     assert short_name("X8-16") == "X8-16"
 
@@ -59,6 +61,19 @@ def test_reproduce_writes_every_figure_and_a_report_with_measured_numbers(tmp_pa
          for seed in (0, 1)
          for line in (tmp_path / "runs" / f"dqn-seed{seed}" / "metrics.jsonl").read_text().splitlines()
          if '"validation"' in line and json.loads(line)["episode"] == 30])
+
+
+    # --plot-only redraws from the recorded runs, with their settings, without training again
+    (tmp_path / "RESULTS.md").unlink()
+    again = reproduce(Settings(trials=7, out_dir=tmp_path / "results", runs_dir=tmp_path / "runs",
+                               results_md=tmp_path / "RESULTS.md"), log=lambda _line: None, plot_only=True)
+    assert again["dqn"]["final_validation_success"] == summary["dqn"]["final_validation_success"]
+    assert again["settings"]["trials"] == 2 and (tmp_path / "RESULTS.md").exists()
+
+
+def test_plot_only_without_runs_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="no earlier runs"):
+        reproduce(Settings(runs_dir=tmp_path), plot_only=True)
 
 
 def test_bad_options_give_one_line_errors(capsys: pytest.CaptureFixture[str]) -> None:
