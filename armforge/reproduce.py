@@ -233,6 +233,8 @@ class Settings:
     results_md: Path = Path("docs/RESULTS.md")
     dqn_hyperparameters: dict[str, Any] = field(default_factory=dict)
     sac_hyperparameters: dict[str, Any] = field(default_factory=dict)
+    hybrid_metrics: Path | None = None
+    """metrics.jsonl of a finished hybrid run: its validation strips are drawn too (Figure 9, ours)."""
 
 
 def reproduce(settings: Settings, log: Callable[[str], None] = print, *, plot_only: bool = False) -> dict[str, Any]:
@@ -289,7 +291,14 @@ def reproduce(settings: Settings, log: Callable[[str], None] = print, *, plot_on
     for i, figure in enumerate(range(4, 9)):
         path = out / f"fig{figure}_validation_goal{i + 1}.png"
         strips[figure] = plot_validation_strip(runs["dqn"], i, path, catalog, figure=figure)
+    hybrid_strips: dict[int, list[dict[str, Any]]] = {}
+    if settings.hybrid_metrics is not None:
+        hybrid = [read_run("hybrid", 0, 0, settings.hybrid_metrics, 0.0, {})]
+        for i in range(5):
+            hybrid_strips[i + 1] = plot_validation_strip(hybrid, i, out / f"fig9_hybrid_goal{i + 1}.png", catalog,
+                                                         figure=9)
     summary = _summary(runs, strips, time.perf_counter() - started, settings)
+    summary["hybrid_strips"] = hybrid_strips
     write_results(settings, summary)
     log(f"wrote {settings.results_md} and {len(strips) + 2} figures in {out}")
     return summary
@@ -318,6 +327,24 @@ def _summary(runs: dict[str, list[Run]], strips: dict[int, list[dict[str, Any]]]
 
 def _fmt_list(values: Sequence[float], pattern: str) -> str:
     return ", ".join(pattern.format(v) for v in values)
+
+
+def _hybrid_section(settings: Settings, s: dict[str, Any], rel: Path) -> str:
+    """Figure 9 (ours): the joint DQN + SAC designer's validation arrangements, when a hybrid run was given."""
+    if not s.get("hybrid_strips"):
+        return ""
+    images = "\n".join(f"![Figure 9, goal {i}]({rel}/fig9_hybrid_goal{i}.png)" for i in s["hybrid_strips"])
+    last = [rows[-1] for rows in s["hybrid_strips"].values()]
+    reached = sum(bool(r["reached"]) for r in last)
+    return f"""## Figure 9 (ours, no counterpart in the paper): the hybrid designer's validation arrangements
+
+The paper left the joint DQN + SAC training as future work. These strips come from the metrics of the
+hybrid run `{settings.hybrid_metrics}` (not retrained here): the DQN picks each module or the continuous
+link, the SAC sets the link's extension (printed on the blue blocks, in m). At its last validation it
+reached {reached} of the 5 goals. Held-out figures for this designer are in docs/BENCHMARKS.md.
+
+{images}
+"""
 
 
 def write_results(settings: Settings, s: dict[str, Any]) -> None:
@@ -388,6 +415,7 @@ red actuators, grey brackets, blue links, yellow gripper; link blocks are wider 
 
 {chr(10).join(f'![Figure {f}]({rel}/fig{f}_validation_goal{i + 1}.png)' for i, f in enumerate(range(4, 9)))}
 
+{_hybrid_section(settings, s, rel)}
 ## What differs from the paper, and why
 
 - **Catalog.** We use `{settings.catalog}` (HEBI X5/X8 actuators, six brackets, link presets of 0.25 and 0.5 m with

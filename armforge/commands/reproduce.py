@@ -27,6 +27,8 @@ def add_parser(sub: Any) -> None:
                    help="folder for the training runs' checkpoints and metrics (default var/reproduce)")
     p.add_argument("--dqn-hyperparameters", default=None, metavar="JSON", help="DQN overrides (JSON object)")
     p.add_argument("--sac-hyperparameters", default=None, metavar="JSON", help="SAC overrides (JSON object)")
+    p.add_argument("--hybrid-metrics", default=None, metavar="FILE.jsonl",
+                   help="also draw the validation strips of a finished hybrid run (its metrics.jsonl)")
     p.add_argument("--plot-only", action="store_true",
                    help="redraw the figures and RESULTS.md from the runs recorded in --runs, without training")
     p.set_defaults(run=run)
@@ -42,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed, catalog=args.catalog, out_dir=out, runs_dir=Path(args.runs),
         results_md=Path(args.results) if args.results else out.parent / "RESULTS.md",
         dqn_hyperparameters=_parse_hyperparameters(args.dqn_hyperparameters) or {},
-        sac_hyperparameters=_parse_hyperparameters(args.sac_hyperparameters) or {})
+        sac_hyperparameters=_parse_hyperparameters(args.sac_hyperparameters) or {},
+        hybrid_metrics=Path(args.hybrid_metrics) if args.hybrid_metrics else None)
     summary = reproduce(settings, log=lambda line: print(line, file=sys.stderr, flush=True), plot_only=args.plot_only)
     summary.pop("strips", None)
     print_json(summary)

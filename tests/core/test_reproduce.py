@@ -71,6 +71,19 @@ def test_reproduce_writes_every_figure_and_a_report_with_measured_numbers(tmp_pa
     assert again["settings"]["trials"] == 2 and (tmp_path / "RESULTS.md").exists()
 
 
+def test_hybrid_strips_are_drawn_from_a_finished_run(tmp_path: Path) -> None:
+    from armforge.training import train
+
+    run = train("hybrid", catalog="hebi-x", episodes=6, seed=0, out_dir=tmp_path / "hybrid",
+                hyperparameters={"validate_every": 3, "learning_starts": 16, "batch_size": 16})
+    reproduce(Settings(trials=1, dqn_episodes=4, sac_episodes=4, out_dir=tmp_path / "results",
+                       runs_dir=tmp_path / "runs", results_md=tmp_path / "RESULTS.md",
+                       hybrid_metrics=run.metrics_path), log=lambda _line: None)
+    for i in range(1, 6):
+        assert (tmp_path / "results" / f"fig9_hybrid_goal{i}.png").read_bytes()[:4] == b"\x89PNG"
+    assert "Figure 9 (ours" in (tmp_path / "RESULTS.md").read_text()
+
+
 def test_plot_only_without_runs_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="no earlier runs"):
         reproduce(Settings(runs_dir=tmp_path), plot_only=True)
