@@ -191,10 +191,12 @@ def plot_validation_strip(runs: Sequence[Run], goal_index: int, path: Path, cata
             group = catalog.module(name).group
             width = _block_width(catalog, module)
             ax.add_patch(Rectangle((x, y + 0.12), width - 0.06, 0.76, color=COLOURS[group][:3], ec="black", lw=0.6))
-            label = short_name(name)
+            label, size = short_name(name), 7
             if not isinstance(module, str) and "extension_m" in module:
-                label = f"{module['extension_m']:.2f} m"
-            ax.text(x + (width - 0.06) / 2, y + 0.5, label, ha="center", va="center", fontsize=7,
+                # a short link's block is narrow: drop the unit and the leading zero so the label fits
+                label = f"{module['extension_m']:.2f} m" if width >= 0.9 else f"{module['extension_m']:.2f}"[1:]
+                size = 7 if width >= 0.9 else 6
+            ax.text(x + (width - 0.06) / 2, y + 0.5, label, ha="center", va="center", fontsize=size,
                     color="white" if group in ("actuator", "link") else "black")
             x += width
         widest = max(widest, x)
@@ -377,7 +379,7 @@ measured in that run; rerun the command to regenerate this file and the figures 
 
 **Budget.** {settings.trials} trials (seeds {settings.seed}..{settings.seed + settings.trials - 1}) of each algorithm,
 {settings.dqn_episodes} DQN episodes and {settings.sac_episodes} SAC episodes per trial
-(the paper: 3 trials; its Figure 2 and 3 axes run to a few thousand episodes).
+(the paper: 3 trials; the reference snapshot of its code trained 3,500 episodes).
 Default hyperparameters of `armforge train` unless listed: DQN {settings.dqn_hyperparameters or 'defaults'},
 SAC {settings.sac_hyperparameters or 'defaults'}.
 
@@ -408,6 +410,8 @@ SAC {settings.sac_hyperparameters or 'defaults'}.
 
 Each strip shows the greedy arrangement at evenly spaced validation episodes (the base on the left;
 red actuators, grey brackets, blue links, yellow gripper; link blocks are wider for longer links).
+Bracket labels: L/H = X5 light/heavy, then L/R = left/right, then in/out = pointing towards/away from the arm
+(HRin = X5-heavy-right-inside); link labels give the extension, "twist" marks the pi/2-twisted presets.
 
 | figure | goal (m) | strips | last episode | last reached | last arrangement |
 |---|---|---|---|---|---|
