@@ -27,7 +27,7 @@ from schemathesis.core.failures import FailureGroup
 from app.services.designs import encode_cursor
 from tests.reliability.conftest import SeededApp
 
-EXAMPLES = {GenerationMode.POSITIVE: 60, GenerationMode.NEGATIVE: 30}
+EXAMPLES = {GenerationMode.POSITIVE: 150, GenerationMode.NEGATIVE: 75}
 """Examples per operation and mode (about 16 operations)."""
 
 KNOWN_POLICY_REFS = ["fuzz-dqn", "fuzz-dqn@1", "fuzz-dqn:default"]
@@ -122,13 +122,13 @@ def run_state_machine(api_schema: schemathesis.BaseSchema, api_key: str, scenari
 
 def test_submit_then_poll_links_conform(api_schema: schemathesis.BaseSchema, seeded_app: SeededApp) -> None:
     assert api_schema.statistic.transitions.total >= 7, "the submit -> poll links are not in the OpenAPI schema"
-    calls = run_state_machine(api_schema, seeded_app.api_key, scenarios=40)
+    calls = run_state_machine(api_schema, seeded_app.api_key, scenarios=60)
     # The links were followed: a design submitted, then read back by its new id.
     assert ("POST /designs", 202) in calls and ("GET /designs/{design_id}", 200) in calls, sorted(set(calls))
     # Schemathesis starts from POST /training-jobs only when no likelier root exists (it takes
     # policy_name for a reference to a resource nothing produces), so that slice runs on its own.
     slice_ = api_schema.include(path_regex="^/training-jobs").exclude(method="GET", path="/training-jobs")
-    training = run_state_machine(slice_, seeded_app.api_key, scenarios=20)
+    training = run_state_machine(slice_, seeded_app.api_key, scenarios=30)
     for step in (("POST /training-jobs", 202), ("GET /training-jobs/{job_id}", 200),
                  ("POST /training-jobs/{job_id}/cancel", 202)):
         assert step in training, sorted(set(training))
