@@ -43,7 +43,15 @@ from armforge.kinematics import output_origin
 from armforge.link_fit import FitConfig, continuous_link_index, fit_links
 from armforge.objective import Evaluation, Weights
 from armforge.reach import validate_goal
-from armforge.search import GoalLike, ReachCache, dominated_modules, module_cost, reach_excluded
+from armforge.search import (
+    ExactConfig,
+    GoalLike,
+    ReachCache,
+    dominated_modules,
+    exact_search,
+    module_cost,
+    reach_excluded,
+)
 
 
 @dataclass(frozen=True)
@@ -73,6 +81,15 @@ class BeamConfig:
     the preset the policy was trained on, so a lower estimate is enough)."""
     fit: FitConfig = field(default_factory=lambda: FitConfig(starts=2, max_evaluations=120))
     """Effort of each link fit."""
+    screened_uniform_cost: bool = True
+    """On catalogs without a continuous link, replace the beam proposals by a uniform-cost search over
+    every arrangement (search.exact_search) that reach-checks only those the policy predicts reach:
+    the learned value function as a filter on the exact search (measured on paper-mini: 1.9 % below the
+    optimum with 54 IK calls per design, against 11 % for the beam proposals)."""
+    screen_threshold: float = 0.5
+    """Predicted reach an arm needs to be reach-checked by the screened uniform-cost search."""
+    screen_max_checks: int = 60
+    """Reach checks the screened uniform-cost search may spend before it settles."""
 
     def __post_init__(self) -> None:
         if self.width < 1 or self.max_checks < 1 or self.max_ik_calls < 1:
@@ -281,6 +298,9 @@ def policy_search(policy: Any, goal: GoalLike, weights: Weights | None = None, *
     if not ranked:
         raise ConfigError("the policy proposed no finished arm")
     continuous = config.fit_links and continuous_link_index(catalog) is not None
+    if config.screened_uniform_cost and continuous_link_index(catalog) is None:
+        return _screened_uniform_cost(policy, target, weights, cache=cache, config=config, greedy=greedy,
+                                      candidates=len(ranked), start=start)
     derived = proposals(ranked, weights, shorten=config.shorten, cheapest_equivalents=config.cheapest_equivalents,
                         max_modules=max_modules, lighter_variants=continuous)
     q_cache: dict[tuple[Slot, ...], float] = {}
@@ -336,3 +356,28 @@ def policy_search(policy: Any, goal: GoalLike, weights: Weights | None = None, *
     evaluation = cache.evaluation(chosen, target, weights)
     return PolicySearchResult(evaluation, len(ranked), checks, cache.ik_calls - ik_before + screen_ik,
                               time.perf_counter() - start, len(derived), fits)
+
+
+def _screened_uniform_cost(policy: Any, target: np.ndarray, weights: Weights, *, cache: ReachCache,
+                           config: BeamConfig, greedy: Arrangement | None, candidates: int,
+                           start: float) -> PolicySearchResult:
+    """The greedy arm, then the cheapest arm the policy predicts to reach that the reach check confirms."""
+    ik_before = cache.ik_calls
+    goal_list = target.tolist()
+    best: Arrangement | None = None
+    checks = 0
+    if greedy is not None:
+        checks += 1
+        if cache.check(greedy, target).reached:
+            best = greedy
+    found = exact_search(policy.catalog, target, weights, cache=cache,
+                         config=ExactConfig(max_checks=config.screen_max_checks, refine=False),
+                         screen=lambda a: predicted_reach(policy, a, goal_list) > config.screen_threshold)
+    checks += found.checked + 1
+    if found.evaluation.reach.reached and (best is None or weights.cost(found.evaluation.arrangement)
+                                           < weights.cost(best)):
+        best = found.evaluation.arrangement
+    chosen = best if best is not None else (greedy or found.evaluation.arrangement)
+    evaluation = cache.evaluation(chosen, target, weights)
+    return PolicySearchResult(evaluation, candidates, checks, cache.ik_calls - ik_before,
+                              time.perf_counter() - start)

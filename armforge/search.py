@@ -34,7 +34,7 @@ from __future__ import annotations
 import heapq
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -298,8 +298,14 @@ class _Node:
 
 def exact_search(catalog: Catalog, goal: GoalLike, weights: Weights | None = None, *,
                  cache: ReachCache | None = None, config: ExactConfig | None = None,
-                 rng: np.random.Generator | None = None) -> SearchResult:
-    """The cheapest reaching arrangement of `catalog` for `goal` (m), with its proof and IK calls."""
+                 rng: np.random.Generator | None = None,
+                 screen: Callable[[Arrangement], bool] | None = None) -> SearchResult:
+    """The cheapest reaching arrangement of `catalog` for `goal` (m), with its proof and IK calls.
+
+    `screen`: when given, a complete arrangement is reach-checked only if `screen(arrangement)` is True
+    (a learned filter, armforge.policy_search.screened_search); the others are skipped without IK and
+    the result is then no longer a proof (`proven` is False once anything was screened out).
+    """
     start = time.perf_counter()
     target = validate_goal(goal)
     weights = weights or Weights()
@@ -318,7 +324,7 @@ def exact_search(catalog: Catalog, goal: GoalLike, weights: Weights | None = Non
 
     root = _Node((), np.eye(4))
     queue: list[tuple[float, tuple[int, ...], _Node]] = [(0.0, (), root)]
-    checked = excluded = prefixes_excluded = expansions = 0
+    checked = excluded = prefixes_excluded = expansions = screened = 0
     cheapest_miss: tuple[float, Arrangement] | None = None
     misses: list[tuple[float, float, Arrangement]] = []
     answer: Arrangement | None = None
@@ -333,6 +339,9 @@ def exact_search(catalog: Catalog, goal: GoalLike, weights: Weights | None = Non
                 cheapest_miss = (cost, arrangement)
             if node.excluded(tolerance):
                 excluded += 1
+                continue
+            if screen is not None and not screen(arrangement):
+                screened += 1
                 continue
             if checked >= config.max_checks:
                 proven = False
@@ -361,8 +370,8 @@ def exact_search(catalog: Catalog, goal: GoalLike, weights: Weights | None = Non
         answer = cheapest_miss[1] if cheapest_miss is not None else _cheapest(catalog, costs, usable)
     best = cache.evaluation(answer, target, weights)
     result_obj = SearchResult(
-        evaluation=best, proven=proven, discrete_objective=best.objective, checked=checked, excluded=excluded,
-        prefixes_excluded=prefixes_excluded, expansions=expansions, ik_calls=0, seconds=0.0,
+        evaluation=best, proven=proven and screened == 0, discrete_objective=best.objective, checked=checked,
+        excluded=excluded, prefixes_excluded=prefixes_excluded, expansions=expansions, ik_calls=0, seconds=0.0,
         dominated=[catalog.modules[i].name for i in sorted(dominated)])
     continuous = [i for i, m in enumerate(catalog.modules) if m.group == "link" and m.variables]
     if config.refine and continuous and config.refine_topologies > 0:

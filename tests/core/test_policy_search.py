@@ -78,3 +78,18 @@ def test_search_designer_is_selectable_by_name_and_never_worse_than_greedy() -> 
     # The user's weights change the search's choice measure: a heavy mass weight still gives a valid design.
     heavy = design(goal, Weights(joints=0.0, mass=0.3), policy="hebi-x-dqn+search")
     assert heavy.evaluation.weights.mass == 0.3
+
+
+def test_screened_uniform_cost_on_a_discrete_catalog_is_near_the_optimum() -> None:
+    from armforge.design import load_designer, resolve_policy
+    from armforge.policy_search import policy_search
+    from armforge.search import ReachCache, exact_search
+
+    mini = load_catalog("paper-mini")
+    policy, _ = load_designer(resolve_policy("paper-mini-dqn")[1], mini)
+    for goal in [(0.3, 0.3, 0.1), (-0.2, 0.35, 0.25)]:
+        exact = exact_search(mini, goal, cache=ReachCache())
+        found = policy_search(policy, goal, cache=ReachCache())
+        assert found.evaluation.reach.reached
+        assert found.objective <= exact.objective + 1e-9  # exact is the optimum
+        assert found.objective >= exact.objective - 0.06  # and the screened search comes close
