@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import re
 
 from celery import Celery
 from sqlalchemy import select
@@ -14,6 +15,10 @@ from app.core.queue import DESIGN_TASK, BrokerUnavailable, enqueue
 from app.models import Design, Policy, PolicyVersion
 from app.schemas import DesignCreate, DesignLinks, DesignPublic, PolicyRef
 from app.services.registry import resolve_policy
+
+MAX_ID = 2**31 - 1
+"""The largest job id: ids are `integer` columns, 32-bit on PostgreSQL (path parameters say the same)."""
+CURSOR_ID = re.compile(r"[1-9][0-9]{0,9}")
 
 RESULT_FIELDS = ("arrangement", "reached", "position_error_m", "tolerance_m", "joints", "mass_kg",
                  "objective", "ik_solution", "end_effector_m")
@@ -52,7 +57,9 @@ def decode_cursor(cursor: str) -> int:
     try:
         text = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
         kind, _, value = text.partition(":")
-        if kind != "id" or not value.isdigit():
+        # ASCII digits, no leading zero, within the ids the API hands out: str.isdigit() alone let
+        # '١٢٣' through and a 20-digit id overflowed the database driver (a 500).
+        if kind != "id" or not CURSOR_ID.fullmatch(value) or int(value) > MAX_ID:
             raise ValueError(text)
         return int(value)
     except (ValueError, binascii.Error, UnicodeDecodeError):

@@ -24,7 +24,7 @@ from schemathesis import GenerationMode
 from schemathesis.checks import ignored_auth
 from schemathesis.core.failures import FailureGroup
 
-from app.services.designs import encode_cursor
+from app.services.designs import MAX_ID, encode_cursor
 from tests.reliability.conftest import SeededApp
 
 EXAMPLES = {GenerationMode.POSITIVE: 150, GenerationMode.NEGATIVE: 75}
@@ -73,7 +73,7 @@ def test_every_operation_conforms_to_its_schema(api_schema: schemathesis.BaseSch
     fuzzed: list[str] = []
     for operation in operations(api_schema):
 
-        @given(case=operation.as_strategy(generation_mode=mode), last_id=st.integers(1, 2**40),
+        @given(case=operation.as_strategy(generation_mode=mode), last_id=st.integers(1, MAX_ID),
                policy=st.sampled_from(KNOWN_POLICY_REFS))
         @settings(max_examples=EXAMPLES[mode], **FUZZ_SETTINGS)  # type: ignore[arg-type]
         def fuzz(case: schemathesis.Case, last_id: int, policy: str) -> None:
@@ -90,8 +90,8 @@ def test_every_operation_conforms_to_its_schema(api_schema: schemathesis.BaseSch
             assert not mode.is_positive, operation.label
         except FailureGroup as exc:
             failures[operation.label] = str(exc)[:3000]
-    assert len(fuzzed) >= (16 if mode.is_positive else 10), fuzzed
     assert not failures, "\n\n".join(f"{label}:\n{text}" for label, text in failures.items())
+    assert len(fuzzed) >= (16 if mode.is_positive else 10), fuzzed
 
 
 def run_state_machine(api_schema: schemathesis.BaseSchema, api_key: str, scenarios: int) -> list[tuple[str, int]]:

@@ -10,10 +10,11 @@ from app.api.deps import CeleryDep, SessionDep, SettingsDep
 from app.core.problems import PROBLEM_RESPONSES, Conflict, NotFound
 from app.schemas import NAME_PATTERN, DesignCreate, DesignPublic, DesignsPublic
 from app.services import designs as service
+from app.services.designs import MAX_ID
 
 router = APIRouter(prefix="/designs", tags=["designs"])
 
-DesignId = Annotated[int, Path(ge=1, le=2**62, description="A design id")]
+DesignId = Annotated[int, Path(ge=1, le=MAX_ID, description="A design id")]
 RETRY_AFTER_S = "1"
 
 

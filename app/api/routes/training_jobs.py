@@ -10,10 +10,11 @@ from app.api.deps import ApiKeyDep, CeleryDep, SessionDep, SettingsDep
 from app.core.problems import PROBLEM_RESPONSES
 from app.schemas import JobStatus, TrainingJobCreate, TrainingJobPublic, TrainingJobsPublic
 from app.services import training as service
+from app.services.designs import MAX_ID
 
 router = APIRouter(prefix="/training-jobs", tags=["training"])
 
-JobId = Annotated[int, Path(ge=1, le=2**62, description="A training job id")]
+JobId = Annotated[int, Path(ge=1, le=MAX_ID, description="A training job id")]
 
 
 @router.post("", status_code=202, response_model=TrainingJobPublic,
