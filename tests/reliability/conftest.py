@@ -20,6 +20,7 @@ from app.core.security import new_key
 from app.main import create_app
 from app.models import Design, ServiceCheck, TrainingJob, utcnow
 from app.services.registry import register_version, set_alias
+from tests.conftest import PostgresServer
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -66,12 +67,23 @@ def seed(settings: Settings) -> int:
         return done.id
 
 
+def seeded(data_dir: Path, database_url: str | None = None) -> SeededApp:
+    key = new_key()
+    settings = Settings(data_dir=data_dir, database_url=database_url, api_key=key, max_episodes=1000)
+    migrate.upgrade(settings)
+    design_id = seed(settings)
+    return SeededApp(create_app(settings), settings, key, design_id)
+
+
 @pytest.fixture(scope="module")
 def seeded_app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SeededApp]:
     """The API on its own SQLite file and filesystem broker (no worker: jobs stay queued)."""
-    key = new_key()
-    settings = Settings(data_dir=tmp_path_factory.mktemp("fuzz") / "var", api_key=key, max_episodes=1000)
-    migrate.upgrade(settings)
-    design_id = seed(settings)
-    yield SeededApp(create_app(settings), settings, key, design_id)
+    yield seeded(tmp_path_factory.mktemp("fuzz") / "var")
+    dispose_engines()
+
+
+@pytest.fixture(scope="module")
+def seeded_pg_app(tmp_path_factory: pytest.TempPathFactory, postgres_server: PostgresServer) -> Iterator[SeededApp]:
+    """The same on a fresh PostgreSQL database (its integer columns are 32-bit, SQLite's 64-bit)."""
+    yield seeded(tmp_path_factory.mktemp("fuzz-pg") / "var", postgres_server.create_database("fuzz"))
     dispose_engines()

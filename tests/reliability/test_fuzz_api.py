@@ -66,6 +66,20 @@ def operations(api_schema: schemathesis.BaseSchema) -> list[schemathesis.APIOper
 @pytest.mark.parametrize("mode", list(EXAMPLES), ids=str)
 def test_every_operation_conforms_to_its_schema(api_schema: schemathesis.BaseSchema, seeded_app: SeededApp,
                                                 mode: GenerationMode) -> None:
+    fuzz_operations(api_schema, seeded_app, mode, EXAMPLES[mode])
+
+
+@pytest.mark.integration
+def test_every_operation_conforms_on_postgresql(seeded_pg_app: SeededApp) -> None:
+    """Fewer examples, both modes: PostgreSQL's 32-bit integer columns once turned a large id into a 500."""
+    pg_schema = schemathesis.openapi.from_asgi("/openapi.json", seeded_pg_app.app)
+    for mode in EXAMPLES:
+        fuzz_operations(pg_schema, seeded_pg_app, mode, EXAMPLES[mode] // 3)
+
+
+def fuzz_operations(api_schema: schemathesis.BaseSchema, seeded_app: SeededApp, mode: GenerationMode,
+                    examples: int) -> None:
+    """Fuzz every operation in the schema; fail listing each operation's distinct failures."""
     # A valid key on every request so the authorised paths get fuzzed past the 401 (refusals of missing
     # and wrong keys have their own test, tests/reliability/test_security.py).
     headers = {"X-API-Key": seeded_app.api_key}
@@ -75,7 +89,7 @@ def test_every_operation_conforms_to_its_schema(api_schema: schemathesis.BaseSch
 
         @given(case=operation.as_strategy(generation_mode=mode), last_id=st.integers(1, MAX_ID),
                policy=st.sampled_from(KNOWN_POLICY_REFS))
-        @settings(max_examples=EXAMPLES[mode], **FUZZ_SETTINGS)  # type: ignore[arg-type]
+        @settings(max_examples=examples, **FUZZ_SETTINGS)  # type: ignore[arg-type]
         def fuzz(case: schemathesis.Case, last_id: int, policy: str) -> None:
             if mode.is_positive:
                 use_real_references(case, last_id, policy)
