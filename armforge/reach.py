@@ -12,12 +12,14 @@ created lazily in the process that uses it (never inherited across fork).
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import hashlib
 import math
 import os
 import sys
 import tempfile
+import weakref
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -109,6 +111,7 @@ class ReachChecker:
         self._pid = -1
         self._bodies: dict[str, _Body] = {}
         self.loads = 0
+        _open_checkers.add(self)
 
     def __enter__(self) -> ReachChecker:
         return self
@@ -228,6 +231,16 @@ class ReachChecker:
             p.resetJointState(body.body_id, j, float(value))
         state = p.getLinkState(body.body_id, body.ee_link, computeForwardKinematics=True)
         return np.asarray(state[4], dtype=float)
+
+
+_open_checkers: weakref.WeakSet[ReachChecker] = weakref.WeakSet()
+
+
+@atexit.register
+def _close_open_checkers() -> None:
+    # Disconnect before interpreter teardown: BulletClient.__del__ fails noisily once modules are gone.
+    for checker in list(_open_checkers):
+        checker.close()
 
 
 @contextlib.contextmanager
