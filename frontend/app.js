@@ -155,7 +155,9 @@ function drawReachBox() {
     <rect x="${side.x0 - 4}" y="${side.y0 - 8}" width="8" height="8" fill="#cc2626"/>
     <circle cx="${side.x0 + clamp(reachXY, 0, 1.05) * k}" cy="${side.y0 - clamp(z || 0, -0.1, 1.2) * k}" r="5" fill="${colour}"/>`;
   const note = $("#box-note");
-  if (!inside) note.textContent = "This goal is outside the trained box: the designer may not find an arm that reaches it.";
+  const complete = [x, y, z].every((v) => v !== null && Number.isFinite(v));
+  if (!complete) note.textContent = "Enter x, y and z in metres to see where the goal lies.";
+  else if (!inside) note.textContent = "This goal is outside the trained box: the designer may not find an arm that reaches it.";
   else note.textContent = "This goal is inside the trained box.";
 }
 
