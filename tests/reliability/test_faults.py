@@ -343,3 +343,37 @@ def test_sqlite_takes_concurrent_api_and_worker_writes_without_locking_errors(sq
         api.terminate()
         api.wait(timeout=20)
         stop_worker(worker)
+
+
+# --- duplicate delivery of a training job ------------------------------------------------------------
+
+def test_a_duplicate_training_delivery_runs_once(sqlite_env: Env) -> None:
+    """Designs are covered (tests/worker, tests/integration); a training job delivered again while it
+    runs, and again after it finished, is skipped both times and registers one version."""
+    import threading
+
+    from app.models import PolicyVersion
+    from worker.tasks import run_training
+
+    settings = sqlite_env.settings
+    with session_scope(settings) as session:
+        job = TrainingJob(algorithm="dqn", catalog="hebi-x", episodes=150, seed=0,
+                          weights={"joints": 0.025, "mass": 0.1}, hyperparameters={}, policy_name="dup",
+                          progress={"episode": 0, "total": 150}, metrics=[])
+        session.add(job)
+        session.flush()
+        job_id = job.id
+    outcomes: list[str] = []
+    first = threading.Thread(target=lambda: outcomes.append(run_training(settings, job_id)))
+    first.start()
+    wait_until(lambda: (job_row(settings, job_id).progress or {}).get("episode", 0) > 0, 60,
+               lambda: "training never started")
+    assert run_training(settings, job_id).startswith("skipped")  # the second delivery, mid-run
+    first.join(timeout=120)
+    assert outcomes == ["succeeded"]
+    assert run_training(settings, job_id).startswith("skipped")  # a third, after it finished
+    row = job_row(settings, job_id)
+    assert row.status == "succeeded" and row.attempts == 1
+    with session_scope(settings) as session:
+        versions = list(session.scalars(select(PolicyVersion).where(PolicyVersion.source_job_id == job_id)))
+        assert len(versions) == 1
