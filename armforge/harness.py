@@ -170,8 +170,8 @@ def build_designers(catalog: Catalog, weights: Weights, budget: int, names: Sequ
         elif name == "random":
             fns[name] = _baseline_fn(random_search, catalog, weights, budget)
         elif name in ("dqn", "hybrid", "policy-search"):
-            kinds = [name] if name != "policy-search" else (
-                ["hybrid", "dqn"] if any(m.variables for m in catalog.modules) else ["dqn"])
+            # policy-search is the shipped default designer: the DQN guiding the search (design.DEFAULT_POLICY)
+            kinds = [name] if name != "policy-search" else ["dqn", "hybrid"]
             chosen = None
             for kind in kinds:
                 try:
