@@ -349,7 +349,7 @@ by its latest run. Every designer sees the same goals (seeded, uniform in the pa
 `exact` is the proven-cheapest reaching arrangement (armforge/search.py; on catalogs with a continuous
 link, its topology is then refined with CMA-ES); `ga` is PyGAD's GA and `random` random search, both with
 the stated evaluation budget; `dqn`/`hybrid` are greedy rollouts of the shipped policies, `policy-search`
-a beam search over their Q-values with IK verification. Gap: mean over goals exact reaches of
+the shipped DQN guiding a verified search (armforge/policy_search.py). Gap: mean over goals exact reaches of
 (F_exact - F) / |F_exact|. Timings are on a shared 2-core machine."""
 
 
@@ -368,7 +368,7 @@ def write_section(path: Path, subsection: str, catalog: str) -> None:
     i = body.find(marker)
     if i >= 0:
         j = body.find("\n### ", i + len(marker))
-        body = body[:i] + subsection.rstrip("\n") + "\n" + (body[j + 1:] if j >= 0 else "")
+        body = body[:i] + subsection.rstrip("\n") + "\n" + ("\n" + body[j + 1:] if j >= 0 else "")
     else:
         body = body.rstrip("\n") + "\n\n" + subsection.rstrip("\n") + "\n"
     rest = text[end:]
