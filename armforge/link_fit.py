@@ -2,7 +2,7 @@
 
 Given a topology (a complete arrangement whose links may be presets), every link becomes the catalog's
 continuous link and (joint angles rad, extensions m, twists rad) are fitted together by bounded least
-squares (projected Levenberg-Marquardt, forward-difference Jacobian) on the tool position computed with the same
+squares (projected Levenberg-Marquardt, analytic Jacobian) on the tool position computed with the same
 transforms as `armforge.kinematics` (a link is Trans(e, 0, 0.02) Rx(t) Trans(0, 0, 0.02); an actuator
 is Trans(0, 0, offset) Rz(q)). A small penalty on each extension prefers short (light) links among the
 poses that reach. The fit is only a proposal: callers verify it with the real reach check (PyBullet IK
@@ -121,10 +121,51 @@ class _Chain:
                 joint += 1
         return pos
 
+    def tip_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tool position (3,) m and its analytic Jacobian (3, len(x)) with respect to x (same layout as `tip`).
+
+        A joint turns everything after it about its z axis through its origin: d tip / dq = z x (tip - o).
+        A link's extension moves it along the x axis before the link; its twist moves the link's output
+        (d/dt of (e, -0.02 sin t, 0.02 (1 + cos t))) and turns everything after it about that x axis.
+        """
+        rot = np.eye(3)
+        pos = np.zeros(3)
+        joint, link = 0, 0
+        turns: list[tuple[int, np.ndarray, np.ndarray]] = []  # (column, axis, pivot) of each rotation
+        jac = np.zeros((3, len(x)))
+        for kind, matrix in self.ops:
+            if kind == "link":
+                column = self.n_joints + 2 * link
+                e, t = x[column], x[column + 1]
+                c, s = math.cos(t), math.sin(t)
+                jac[:, column] = rot[:, 0]
+                jac[:, column + 1] = rot @ np.array([0.0, -c * LINK_OFFSET_M, -s * LINK_OFFSET_M])
+                pos = pos + rot @ np.array([e, -s * LINK_OFFSET_M, LINK_OFFSET_M * (1.0 + c)])
+                turns.append((column + 1, rot[:, 0].copy(), pos.copy()))
+                rot[:, 1:] = rot[:, 1:] @ np.array([[c, -s], [s, c]])  # Rx(t)
+                link += 1
+                continue
+            assert matrix is not None
+            pos = pos + rot @ matrix[:3, 3]
+            rot = rot @ matrix[:3, :3]
+            if kind == "joint":
+                turns.append((joint, rot[:, 2].copy(), pos.copy()))
+                c, s = math.cos(x[joint]), math.sin(x[joint])
+                rot[:, :2] = rot[:, :2] @ np.array([[c, -s], [s, c]])  # Rz(q)
+                joint += 1
+        for column, axis, pivot in turns:
+            jac[:, column] += np.cross(axis, pos - pivot)
+        return pos, jac
+
 
 def _levenberg_marquardt(residual: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, low: np.ndarray,
-                         high: np.ndarray, max_evaluations: int, stop_m: float) -> np.ndarray:
-    """x within [low, high] that (locally) minimises |residual(x)|^2; stops at `max_evaluations` calls."""
+                         high: np.ndarray, max_evaluations: int, stop_m: float,
+                         jacobian: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+    """x within [low, high] that (locally) minimises |residual(x)|^2; stops at `max_evaluations` calls.
+
+    `jacobian(x)`: the analytic Jacobian of the residual (one evaluation); forward differences
+    (len(x) evaluations) when omitted.
+    """
     x = x0.copy()
     r = residual(x)
     cost = float(r @ r)
@@ -132,13 +173,17 @@ def _levenberg_marquardt(residual: Callable[[np.ndarray], np.ndarray], x0: np.nd
     used = 1
     step = 1e-6
     n = len(x)
-    while used + n + 1 <= max_evaluations and math.sqrt(cost) > stop_m:
-        jac = np.empty((len(r), n))
-        for i in range(n):
-            xi = x.copy()
-            xi[i] += step
-            jac[:, i] = (residual(xi) - r) / step
-        used += n
+    jac_cost = 1 if jacobian is not None else n
+    while used + jac_cost + 1 <= max_evaluations and math.sqrt(cost) > stop_m:
+        if jacobian is not None:
+            jac = jacobian(x)
+        else:
+            jac = np.empty((len(r), n))
+            for i in range(n):
+                xi = x.copy()
+                xi[i] += step
+                jac[:, i] = (residual(xi) - r) / step
+        used += jac_cost
         jtj, jtr = jac.T @ jac, jac.T @ r
         while used < max_evaluations:
             trial = np.clip(x - np.linalg.solve(jtj + damping * np.diag(np.diag(jtj) + 1e-9), jtr), low, high)
@@ -191,6 +236,14 @@ def fit_links(topology: Arrangement, goal: np.ndarray, *, tolerance_m: float, rn
         evaluations += 1
         return np.concatenate([chain.tip(x) - target, penalty * x[nj::2][:nl]])
 
+    penalty_rows = np.zeros((nl, nj + 2 * nl))
+    penalty_rows[np.arange(nl), nj + 2 * np.arange(nl)] = penalty
+
+    def jacobian(x: np.ndarray) -> np.ndarray:
+        nonlocal evaluations
+        evaluations += 1
+        return np.vstack([chain.tip_and_jacobian(x)[1], penalty_rows])
+
     best: tuple[float, float, np.ndarray] | None = None  # (total extension m, error m, x)
     best_error = math.inf
     starts = 0
@@ -203,7 +256,8 @@ def fit_links(topology: Arrangement, goal: np.ndarray, *, tolerance_m: float, rn
                                  np.column_stack([rng.uniform(e_low, e_high, nl),
                                                   rng.uniform(t_low, t_high, nl)]).ravel()])
         x0 = np.clip(x0, low, high)
-        x = _levenberg_marquardt(residual, x0, low, high, config.max_evaluations, tolerance_m * 1e-3)
+        x = _levenberg_marquardt(residual, x0, low, high, config.max_evaluations, tolerance_m * 1e-3,
+                                 jacobian=jacobian)
         error = float(np.linalg.norm(chain.tip(x) - target))
         best_error = min(best_error, error)
         if error < config.accept_fraction * tolerance_m:

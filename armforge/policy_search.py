@@ -79,7 +79,7 @@ class BeamConfig:
     min_predicted_reach_fitted: float = 0.3
     """The same threshold for proposals whose links will be fitted (a fitted link reaches more than
     the preset the policy was trained on, so a lower estimate is enough)."""
-    fit: FitConfig = field(default_factory=lambda: FitConfig(starts=2, max_evaluations=120))
+    fit: FitConfig = field(default_factory=lambda: FitConfig(starts=2, max_evaluations=40))
     """Effort of each link fit."""
     screened_uniform_cost: bool = True
     """On catalogs without a continuous link, replace the beam proposals by a uniform-cost search over

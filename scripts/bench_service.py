@@ -116,7 +116,8 @@ def main() -> int:
     worker = subprocess.Popen([py, "-m", "celery", "-A", "worker.celery_app", "worker", "-Q", "designs,training",
                                "-c", "2", "--loglevel", "WARNING", "-n", "designs@%h"], cwd=ROOT, env=env,
                               stdout=logs[0], stderr=subprocess.STDOUT, start_new_session=True)
-    renderer = subprocess.Popen([py, "-m", "celery", "-A", "worker.celery_app", "worker", "-Q", "renders",
+    renderer = subprocess.Popen(["nice", "-n", "10", py, "-m", "celery", "-A", "worker.celery_app", "worker",
+                                 "-Q", "renders",
                                  "-c", "1", "--loglevel", "WARNING", "-n", "renders@%h"], cwd=ROOT, env=env,
                                 stdout=logs[0], stderr=subprocess.STDOUT, start_new_session=True)
     api = subprocess.Popen([py, "-m", "uvicorn", "--factory", "app.main:create_app", "--port", str(port),

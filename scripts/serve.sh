@@ -22,7 +22,10 @@ fi
 setsid "$PY" -m celery -A worker.celery_app worker -Q designs,training --concurrency "${WORKER_CONCURRENCY:-2}" \
   --loglevel "${LOG_LEVEL:-INFO}" -n "designs@%h" &
 designs=$!
-setsid "$PY" -m celery -A worker.celery_app worker -Q renders --concurrency "${RENDER_CONCURRENCY:-1}" \
+# Pictures run at a lower CPU priority: on a small machine the verified design (the answer) comes
+# first and its picture follows, instead of every design waiting behind ~0.3 s of rendering.
+setsid nice -n "${RENDER_NICE:-10}" "$PY" -m celery -A worker.celery_app worker -Q renders \
+  --concurrency "${RENDER_CONCURRENCY:-1}" \
   --loglevel "${LOG_LEVEL:-INFO}" -n "renders@%h" &
 renders=$!
 trap 'kill -TERM "$designs" "$renders" 2>/dev/null; wait "$designs" "$renders" 2>/dev/null' EXIT
