@@ -26,7 +26,7 @@ from gymnasium import spaces
 from armforge.arrangement import Arrangement, Slot, allowed_next
 from armforge.catalog import Catalog, load_catalog
 from armforge.envs.link_design import continuous_link
-from armforge.envs.modular import GOAL_HIGH_M, GOAL_LOW_M, encode
+from armforge.envs.modular import GOAL_HIGH_M, GOAL_LOW_M, encode, relabelled_rewards
 from armforge.kinematics import end_effector_position, max_reach_m
 from armforge.objective import Weights
 from armforge.reach import DEFAULT_TOLERANCE_M, GOAL_BOUND_M, ReachChecker, ReachResult, validate_goal
@@ -168,21 +168,8 @@ class HybridArmEnv(gym.Env[Any, Any]):
 
     def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray,
                        info: Mapping[str, Any] | Sequence[Mapping[str, Any]] | np.ndarray) -> np.ndarray:
-        """Rewards (batch,) the steps would have given with `desired_goal` (m); vectorised for HER.
-
-        `info` is one info dict (applied to every row) or one per row. A single (3,) goal gives a 0-d array.
-        """
-        achieved = np.atleast_2d(np.asarray(achieved_goal, dtype=float))
-        desired = np.atleast_2d(np.asarray(desired_goal, dtype=float))
-        infos = [info] * len(achieved) if isinstance(info, Mapping) else list(info)
-        penalty = np.array([float(i["step_penalty"]) for i in infos])
-        kind = np.array([i["terminal"] for i in infos])
-        reached = np.linalg.norm(achieved - desired, axis=-1) < self.tolerance_m
-        reward = penalty + np.where(kind == "end_effector", reached.astype(float), 0.0) \
-            - np.where(kind == "full", 1.0, 0.0)
-        if np.ndim(achieved_goal) == 1:
-            return np.asarray(reward[0], dtype=np.float64)
-        return reward.astype(np.float64)
+        """Rewards (batch,) the steps would have given with `desired_goal` (m); vectorised for HER."""
+        return relabelled_rewards(achieved_goal, desired_goal, info, self.tolerance_m)
 
     def state_vector(self) -> np.ndarray:
         """The goal-free observation: one-hot arrangement then per-slot design variables (float32)."""

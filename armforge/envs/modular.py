@@ -194,21 +194,8 @@ class ModularArmEnv(gym.Env[Any, np.int64]):
 
     def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray,
                        info: Mapping[str, Any] | Sequence[Mapping[str, Any]] | np.ndarray) -> np.ndarray:
-        """Rewards (batch,) the steps would have given with `desired_goal` (m); vectorised for HER.
-
-        `info` is one info dict (applied to every row) or one per row. A single (3,) goal gives a 0-d array.
-        """
-        achieved = np.atleast_2d(np.asarray(achieved_goal, dtype=float))
-        desired = np.atleast_2d(np.asarray(desired_goal, dtype=float))
-        infos = [info] * len(achieved) if isinstance(info, Mapping) else list(info)
-        penalty = np.array([float(i["step_penalty"]) for i in infos])
-        kind = np.array([i["terminal"] for i in infos])
-        reached = np.linalg.norm(achieved - desired, axis=-1) < self.tolerance_m
-        reward = penalty + np.where(kind == "end_effector", reached.astype(float), 0.0) \
-            - np.where(kind == "full", 1.0, 0.0)
-        if np.ndim(achieved_goal) == 1:
-            return np.asarray(reward[0], dtype=np.float64)
-        return reward.astype(np.float64)
+        """Rewards (batch,) the steps would have given with `desired_goal` (m); vectorised for HER."""
+        return relabelled_rewards(achieved_goal, desired_goal, info, self.tolerance_m)
 
     # --- helpers ---------------------------------------------------------------------------------------
 
@@ -219,3 +206,24 @@ class ModularArmEnv(gym.Env[Any, np.int64]):
             return {"observation": onehot, "achieved_goal": self._achieved.astype(np.float32),
                     "desired_goal": goal}
         return np.concatenate([onehot, goal])
+
+
+def relabelled_rewards(achieved_goal: np.ndarray, desired_goal: np.ndarray,
+                       info: Mapping[str, Any] | Sequence[Mapping[str, Any]] | np.ndarray,
+                       tolerance_m: float) -> np.ndarray:
+    """Rewards (batch,) of eq. 8-9 for steps relabelled with `desired_goal` (m), shared by the goal envs.
+
+    `info` is one info dict (applied to every row) or one per row, each with the step's `step_penalty`
+    and `terminal` kind ("end_effector", "full" or none). A single (3,) goal gives a 0-d array.
+    """
+    achieved = np.atleast_2d(np.asarray(achieved_goal, dtype=float))
+    desired = np.atleast_2d(np.asarray(desired_goal, dtype=float))
+    infos = [info] * len(achieved) if isinstance(info, Mapping) else list(info)
+    penalty = np.array([float(i["step_penalty"]) for i in infos])
+    kind = np.array([i["terminal"] for i in infos])
+    reached = np.linalg.norm(achieved - desired, axis=-1) < tolerance_m
+    reward = penalty + np.where(kind == "end_effector", reached.astype(float), 0.0) \
+        - np.where(kind == "full", 1.0, 0.0)
+    if np.ndim(achieved_goal) == 1:
+        return np.asarray(reward[0], dtype=np.float64)
+    return reward.astype(np.float64)
