@@ -154,7 +154,10 @@ class _Chain:
                 rot[:, :2] = rot[:, :2] @ np.array([[c, -s], [s, c]])  # Rz(q)
                 joint += 1
         for column, axis, pivot in turns:
-            jac[:, column] += np.cross(axis, pos - pivot)
+            arm = pos - pivot  # axis x arm, written out: np.cross costs ~40 us a call here
+            jac[0, column] += axis[1] * arm[2] - axis[2] * arm[1]
+            jac[1, column] += axis[2] * arm[0] - axis[0] * arm[2]
+            jac[2, column] += axis[0] * arm[1] - axis[1] * arm[0]
         return pos, jac
 
 
