@@ -96,6 +96,21 @@ class IKSettings:
     damping: float = 0.05
 
 
+def beyond_reach(arrangement: Arrangement, goal: np.ndarray, tolerance_m: float = DEFAULT_TOLERANCE_M
+                 ) -> ReachResult | None:
+    """A not-reached result, without IK, when the goal (m) is provably beyond the arm's length; else None.
+
+    The reported pose is the zero pose and its real distance to the goal, so the answer stays honest.
+    """
+    from armforge.kinematics import end_effector_position, max_reach_m
+
+    if float(np.linalg.norm(goal)) <= max_reach_m(arrangement) + tolerance_m:
+        return None
+    tip = end_effector_position(arrangement)
+    return ReachResult(False, float(np.linalg.norm(tip - goal)), {}, (float(tip[0]), float(tip[1]), float(tip[2])),
+                       0, 0, tolerance_m)
+
+
 class ReachChecker:
     """Owns one PyBullet DIRECT client; checks reach for many arrangements and goals.
 

@@ -26,10 +26,9 @@ from gymnasium import spaces
 from armforge.arrangement import Arrangement, Slot, allowed_next
 from armforge.catalog import Catalog, load_catalog
 from armforge.envs.link_design import continuous_link
-from armforge.envs.modular import GOAL_HIGH_M, GOAL_LOW_M, encode, relabelled_rewards
-from armforge.kinematics import end_effector_position, max_reach_m
+from armforge.envs.modular import GOAL_HIGH_M, GOAL_LOW_M, encode, relabelled_rewards, terminal_outcome
 from armforge.objective import Weights
-from armforge.reach import DEFAULT_TOLERANCE_M, GOAL_BOUND_M, ReachChecker, ReachResult, validate_goal
+from armforge.reach import DEFAULT_TOLERANCE_M, GOAL_BOUND_M, ReachChecker, ReachResult, beyond_reach, validate_goal
 
 SLOT_VARIABLES = 3
 """Width of each slot's design-variable encoding: (extension / max extension, cos twist, sin twist)."""
@@ -130,29 +129,17 @@ class HybridArmEnv(gym.Env[Any, Any]):
                     + self.weights.mass * module.mass_for(slot.values))
         reward = penalty
         info: dict[str, Any] = {"step_penalty": penalty, "terminal": "none", "slot_values": list(slot.values)}
-        terminated = False
-        if module.is_end_effector:
-            result = self.reach(self.arrangement, self.goal)
-            self._achieved = np.asarray(result.end_effector_m, dtype=float)
-            reward += 1.0 if result.reached else 0.0
-            terminated = True
-            info.update(terminal="end_effector", is_success=result.reached,
-                        position_error_m=result.position_error_m, end_effector_m=self._achieved.tolist())
-        else:
-            self._achieved = end_effector_position(self.arrangement)
-            if len(self.arrangement) >= self.max_modules:
-                reward -= 1.0
-                terminated = True
-                info.update(terminal="full", is_success=False)
+        terminal, terminated, self._achieved = terminal_outcome(self.arrangement, self.goal, self.reach,
+                                                                self.max_modules, info)
+        reward += terminal
         info["action_mask"] = self.action_masks()
         return self._observation(), float(reward), terminated, False, info
 
     def reach(self, arrangement: Arrangement, goal: np.ndarray) -> ReachResult:
         """reach(A, T) by PyBullet IK; goals provably beyond the arm's length skip IK (zero pose reported)."""
-        if float(np.linalg.norm(goal)) > max_reach_m(arrangement) + self.tolerance_m:
-            tip = end_effector_position(arrangement)
-            return ReachResult(False, float(np.linalg.norm(tip - goal)), {},
-                               (float(tip[0]), float(tip[1]), float(tip[2])), 0, 0, self.tolerance_m)
+        far = beyond_reach(arrangement, goal, self.tolerance_m)
+        if far is not None:
+            return far
         self.reach_checks += 1
         return self.checker.check(arrangement, goal.tolist(), tolerance_m=self.tolerance_m,
                                   rng=np.random.default_rng(0))

@@ -18,7 +18,7 @@ without IK (a sound bound: no pose of the arm gets further from the base).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -27,9 +27,9 @@ from gymnasium import spaces
 
 from armforge.arrangement import Arrangement, Slot, allowed_next
 from armforge.catalog import Catalog, load_catalog
-from armforge.kinematics import end_effector_position, max_reach_m
+from armforge.kinematics import end_effector_position
 from armforge.objective import Weights
-from armforge.reach import DEFAULT_TOLERANCE_M, GOAL_BOUND_M, ReachChecker, ReachResult, validate_goal
+from armforge.reach import DEFAULT_TOLERANCE_M, GOAL_BOUND_M, ReachChecker, ReachResult, beyond_reach, validate_goal
 
 GOAL_LOW_M = np.array([-0.5, -0.5, 0.0])
 GOAL_HIGH_M = np.array([0.5, 0.5, 0.5])
@@ -83,13 +83,10 @@ class CachedReach:
         if hit is not None:
             self.hits += 1
             return hit
-        distance = float(np.linalg.norm(goal))
-        if distance > max_reach_m(arrangement) + self.tolerance_m:
-            # Provably out of reach: report the zero pose honestly, without spending IK on it.
+        far = beyond_reach(arrangement, goal, self.tolerance_m)
+        if far is not None:
             self.skipped_far += 1
-            tip = end_effector_position(arrangement)
-            result = ReachResult(False, float(np.linalg.norm(tip - goal)), {},
-                                 (float(tip[0]), float(tip[1]), float(tip[2])), 0, 0, self.tolerance_m)
+            result = far
         else:
             self.checks += 1
             result = self.checker.check(arrangement, goal.tolist(), tolerance_m=self.tolerance_m)
@@ -166,20 +163,9 @@ class ModularArmEnv(gym.Env[Any, np.int64]):
                     + self.weights.mass * module.mass_for())
         reward = penalty
         info: dict[str, Any] = {"step_penalty": penalty, "terminal": "none"}
-        terminated = False
-        if module.is_end_effector:
-            result = self.reach(self.arrangement, self.goal)
-            self._achieved = np.asarray(result.end_effector_m, dtype=float)
-            reward += 1.0 if result.reached else 0.0
-            terminated = True
-            info.update(terminal="end_effector", is_success=result.reached,
-                        position_error_m=result.position_error_m, end_effector_m=self._achieved.tolist())
-        else:
-            self._achieved = end_effector_position(self.arrangement)
-            if len(self.indices) >= self.max_modules:
-                reward -= 1.0
-                terminated = True
-                info.update(terminal="full", is_success=False)
+        terminal, terminated, self._achieved = terminal_outcome(self.arrangement, self.goal, self.reach,
+                                                                self.max_modules, info)
+        reward += terminal
         info["action_mask"] = self.action_masks()
         return self._observation(), float(reward), terminated, False, info
 
@@ -227,3 +213,24 @@ def relabelled_rewards(achieved_goal: np.ndarray, desired_goal: np.ndarray,
     if np.ndim(achieved_goal) == 1:
         return np.asarray(reward[0], dtype=np.float64)
     return reward.astype(np.float64)
+
+
+def terminal_outcome(arrangement: Arrangement, goal: np.ndarray,
+                     reach: Callable[[Arrangement, np.ndarray], ReachResult], max_modules: int,
+                     info: dict[str, Any]) -> tuple[float, bool, np.ndarray]:
+    """(terminal reward of eq. 9, terminated, achieved tool position m) after a module was appended.
+
+    reach(A', T) when the last module is an end-effector; -1 when the arm is full without one; else 0.
+    Records the terminal kind (and the reach figures) in `info`, as `relabelled_rewards` expects.
+    """
+    if arrangement.is_complete:
+        result = reach(arrangement, goal)
+        achieved = np.asarray(result.end_effector_m, dtype=float)
+        info.update(terminal="end_effector", is_success=result.reached,
+                    position_error_m=result.position_error_m, end_effector_m=achieved.tolist())
+        return (1.0 if result.reached else 0.0), True, achieved
+    achieved = end_effector_position(arrangement)
+    if len(arrangement) >= max_modules:
+        info.update(terminal="full", is_success=False)
+        return -1.0, True, achieved
+    return 0.0, False, achieved
