@@ -93,10 +93,12 @@ class Design(JobMixin, Base):
     policy_version_id: Mapped[int | None] = mapped_column(ForeignKey("policy_versions.id"))
     result: Mapped[dict[str, Any] | None] = mapped_column(JSON)
     reached: Mapped[bool | None] = mapped_column(Boolean, index=True)
-    urdf: Mapped[str | None] = mapped_column(Text)
+    # Large columns load only when read (the URDF and picture routes, the renderer), not with every
+    # row of a list page or a status poll.
+    urdf: Mapped[str | None] = mapped_column(Text, deferred=True)
     image_status: Mapped[str] = mapped_column(String(16), default="pending")
-    image_png: Mapped[bytes | None] = mapped_column(LargeBinary)
-    thumbnail_png: Mapped[bytes | None] = mapped_column(LargeBinary)
+    image_png: Mapped[bytes | None] = mapped_column(LargeBinary, deferred=True)
+    thumbnail_png: Mapped[bytes | None] = mapped_column(LargeBinary, deferred=True)
     image_error: Mapped[str | None] = mapped_column(Text)
 
     policy_version: Mapped[PolicyVersion | None] = relationship(lazy="joined")
@@ -145,10 +147,10 @@ class Policy(Base):
     description: Mapped[str] = mapped_column(Text, default="")
     created_at: Mapped[dt.datetime] = mapped_column(Timestamp, default=utcnow)
 
-    versions: Mapped[list[PolicyVersion]] = relationship(
-        back_populates="policy", order_by="PolicyVersion.version", lazy="selectin")
-    aliases: Mapped[list[PolicyAlias]] = relationship(
-        back_populates="policy", order_by="PolicyAlias.alias", lazy="selectin")
+    # Loaded when read (the registry routes), not with every design row that joins its policy: a
+    # version's metadata is several kB of JSON.
+    versions: Mapped[list[PolicyVersion]] = relationship(back_populates="policy", order_by="PolicyVersion.version")
+    aliases: Mapped[list[PolicyAlias]] = relationship(back_populates="policy", order_by="PolicyAlias.alias")
 
 
 class PolicyVersion(Base):

@@ -13,6 +13,7 @@ Goals are drawn uniformly from the paper's box (0.1..0.5 m per axis) with a fixe
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import json
 import os
 import random
@@ -31,6 +32,7 @@ import httpx
 
 ROOT = Path(__file__).resolve().parents[1]
 POLL_S = 0.005
+LOAD_POLL_S = 1.0
 
 
 def free_port() -> int:
@@ -64,38 +66,64 @@ def one(client: httpx.Client, goal: list[float]) -> dict[str, float | bool]:
         time.sleep(POLL_S)
 
 
-def throughput(base: str, goal_list: list[list[float]], concurrency: int) -> dict[str, float]:
+def group_cpu_s(pgid: int) -> float:
+    """CPU seconds (user + system) used so far by the live processes of one process group."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:  # the process ended meanwhile
+            continue
+        if int(fields[2]) == pgid:  # fields[0] is the state; pgrp is the third field after the name
+            total += (int(fields[11]) + int(fields[12])) / ticks
+    return total
+
+
+def throughput(base: str, goal_list: list[list[float]], concurrency: int,
+               groups: dict[str, int] | None = None) -> dict[str, float]:
+    """N designs posted by `concurrency` clients; rates from the first POST to the last finish.
+
+    The finish of each design is the server's `finished_at`, so the poller can look only once a
+    second (its own requests would otherwise be a large part of the load it measures); the image
+    rate is as seen by that poller (to within a second).
+    """
+    groups = groups or {}
+    cpu_before = {name: group_cpu_s(pgid) for name, pgid in groups.items()}
+    client_before = time.process_time()
     with httpx.Client(base_url=base, timeout=30) as client:
-        start = time.perf_counter()
+        start, start_wall = time.perf_counter(), time.time()
         with ThreadPoolExecutor(concurrency) as pool:
             ids = list(pool.map(lambda g: client.post("/designs", json={"goal": {"position": g}}).json()["id"],
                                 goal_list))
-        pending, images_pending = set(ids), set(ids)
-        done_at = None
+        posted_s = time.perf_counter() - start
+        finished: dict[int, float] = {}
+        images_pending = set(ids)
         while images_pending:
-            # Two list pages per poll (newest first): the poller must not become the load.
+            time.sleep(LOAD_POLL_S)
             cursor = None
-            while True:
+            while True:  # newest first, down to the first id posted
                 page = client.get("/designs", params={"limit": 100, **({"cursor": cursor} if cursor else {})}).json()
                 for body in page["items"]:
-                    if body["status"] in ("succeeded", "failed"):
-                        pending.discard(body["id"])
+                    if body["status"] in ("succeeded", "failed") and body["finished_at"]:
+                        finished[body["id"]] = dt.datetime.fromisoformat(body["finished_at"]).timestamp()
                         if body["image_status"] != "pending":
                             images_pending.discard(body["id"])
                 cursor = page["next_cursor"]
                 if cursor is None or min(b["id"] for b in page["items"]) <= min(ids):
                     break
-            now = time.perf_counter() - start
-            if not pending and done_at is None:
-                done_at = now
-            if now > 600:
+            if time.perf_counter() - start > 600:
                 raise RuntimeError(f"{len(images_pending)} designs unfinished after 600 s")
-            time.sleep(0.05)
         image_at = time.perf_counter() - start
-        assert done_at is not None
     n = len(goal_list)
-    return {"designs": n, "concurrency": concurrency, "designs_per_s": n / done_at,
-            "designs_with_image_per_s": n / image_at, "wall_s": image_at}
+    done_at = max(finished[i] for i in ids) - start_wall
+    cpu = {f"cpu_ms_per_design_{name}": 1000 * (group_cpu_s(pgid) - cpu_before[name]) / n
+           for name, pgid in groups.items()}
+    cpu["cpu_ms_per_design_bench_client"] = 1000 * (time.process_time() - client_before) / n
+    return {"designs": n, "concurrency": concurrency, "posted_per_s": n / posted_s, "designs_per_s": n / done_at,
+            "designs_with_image_per_s": n / image_at, "wall_s": image_at, **cpu}
 
 
 def main() -> int:
@@ -116,10 +144,11 @@ def main() -> int:
     worker = subprocess.Popen([py, "-m", "celery", "-A", "worker.celery_app", "worker", "-Q", "designs,training",
                                "-c", "2", "--loglevel", "WARNING", "-n", "designs@%h"], cwd=ROOT, env=env,
                               stdout=logs[0], stderr=subprocess.STDOUT, start_new_session=True)
-    renderer = subprocess.Popen(["nice", "-n", "10", py, "-m", "celery", "-A", "worker.celery_app", "worker",
+    renderer = subprocess.Popen([py, "-m", "celery", "-A", "worker.celery_app", "worker",
                                  "-Q", "renders",
-                                 "-c", "1", "--loglevel", "WARNING", "-n", "renders@%h"], cwd=ROOT, env=env,
-                                stdout=logs[0], stderr=subprocess.STDOUT, start_new_session=True)
+                                 "-c", "1", "--loglevel", "WARNING", "-n", "renders@%h"], cwd=ROOT,
+                                env={**env, "WORKER_NICE": "10"}, stdout=logs[0], stderr=subprocess.STDOUT,
+                                start_new_session=True)
     api = subprocess.Popen([py, "-m", "uvicorn", "--factory", "app.main:create_app", "--port", str(port),
                             "--log-level", "warning"], cwd=ROOT, env=env, stdout=logs[1], stderr=subprocess.STDOUT,
                            start_new_session=True)
@@ -141,7 +170,8 @@ def main() -> int:
             samples = [one(client, g) for g in goals(args.latency_samples, args.seed)]
         done = sorted(s["done_s"] for s in samples)
         image = sorted(s["image_s"] for s in samples)
-        load = throughput(base, goals(args.designs, args.seed + 2), args.concurrency)
+        load = throughput(base, goals(args.designs, args.seed + 2), args.concurrency,
+                          {"api": api.pid, "design_worker": worker.pid, "render_worker": renderer.pid})
         result: dict[str, Any] = {
             "latency_samples": len(samples),
             "p50_ms_image_excluded": 1000 * statistics.median(done),

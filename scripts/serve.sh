@@ -24,7 +24,9 @@ setsid "$PY" -m celery -A worker.celery_app worker -Q designs,training --concurr
 designs=$!
 # Pictures run at a lower CPU priority: on a small machine the verified design (the answer) comes
 # first and its picture follows, instead of every design waiting behind ~0.3 s of rendering.
-setsid nice -n "${RENDER_NICE:-10}" "$PY" -m celery -A worker.celery_app worker -Q renders \
+# WORKER_NICE lowers the worker's session too (worker/celery_app.py: plain `nice` does not reach
+# across sessions under Linux's autogroup scheduling).
+WORKER_NICE="${RENDER_NICE:-10}" setsid "$PY" -m celery -A worker.celery_app worker -Q renders \
   --concurrency "${RENDER_CONCURRENCY:-1}" \
   --loglevel "${LOG_LEVEL:-INFO}" -n "renders@%h" &
 renders=$!

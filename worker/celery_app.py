@@ -3,8 +3,9 @@
 Configuration is added lazily (`add_defaults` with a callable), so importing this module reads no
 settings; the shared config lives in app.core.queue. Signals:
 
-- worker_init (the parent, before it forks): the renderer self-test (its probes run in child
-  processes; it sets MUJOCO_GL, which the forked children inherit) is recorded in the database.
+- worker_init (the parent, before it forks): the CPU priority is lowered when WORKER_NICE is set
+  (inherited by the children), and the renderer self-test (its probes run in child processes; it
+  sets MUJOCO_GL, which the forked children inherit) is recorded in the database.
 - worker_process_init (each child): drop database connections inherited from the parent.
 - worker_ready (the parent): start the reconciler thread.
 The parent never imports torch or pybullet; only task code in the children does.
@@ -30,6 +31,33 @@ celery_app = Celery("armforge", include=["worker.tasks"])
 celery_app.add_defaults(lambda: {**celery_config(get_settings()), "worker_proc_alive_timeout": 60.0})
 
 _stop_reconciler = threading.Event()
+
+
+def lower_priority(nice: int) -> None:
+    """Lower this process's CPU priority to `nice`, for its session too where Linux groups by session.
+
+    With autogroup scheduling (Linux's default for desktops and many VMs) the CPU is shared fairly
+    between sessions first and by nice value only within a session, so a niced worker started in its
+    own session (setsid, as scripts/serve.sh does) would still take half the CPU. A worker that leads
+    its own session therefore gives its autogroup the same nice value (measured: designs/s 9.2 -> 13.1
+    with the renders worker lowered, docs/BENCHMARKS.md); one started inside someone else's session
+    (a terminal) leaves that session alone and lowers only its own nice value.
+    """
+    if nice <= 0:
+        return
+    os.nice(max(0, nice - os.nice(0)))
+    if os.getsid(0) != os.getpid():
+        return
+    try:
+        with open("/proc/self/autogroup", "w") as handle:
+            handle.write(str(nice))
+    except OSError:
+        log.info("no autogroup to lower (only this process's nice value is %d)", nice)
+
+
+@worker_init.connect
+def _lower_priority(**_: Any) -> None:
+    lower_priority(get_settings().worker_nice)
 
 
 @worker_init.connect

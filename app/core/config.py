@@ -41,6 +41,8 @@ class Settings(BaseSettings):
     broker_poll_interval_s: float = Field(0.02, gt=0, description="Polling interval of Redis-less transports (s)")
     publish_timeout_s: float = Field(2.0, gt=0, description="Give up publishing a task after this long (s)")
     cancel_poll_interval_s: float = Field(1.0, ge=0, description="How often training re-reads its cancel flag (s)")
+    worker_nice: int = Field(0, ge=0, le=19, description="CPU niceness a worker lowers itself to at start "
+                             "(the renders worker uses 10, so pictures yield the CPU to designs)")
 
     @property
     def sqlalchemy_url(self) -> str:
@@ -50,7 +52,8 @@ class Settings(BaseSettings):
             if url.startswith("postgresql://") or url.startswith("postgres://"):
                 url = "postgresql+psycopg://" + url.split("://", 1)[1]
             return url
-        return f"sqlite:///{(self.data_dir / 'armforge.sqlite').resolve()}"
+        # absolute(), not resolve(): this runs on every request and must not touch the filesystem.
+        return f"sqlite:///{(self.data_dir / 'armforge.sqlite').absolute()}"
 
     @property
     def celery_broker_url(self) -> str:

@@ -16,6 +16,8 @@ from app.core.config import Settings
 _engines: dict[str, Engine] = {}
 READONLY_OPTION = "armforge_readonly"
 _lock = threading.Lock()
+SQLITE_POOL_SIZE = 40
+"""AnyIO runs sync routes on up to 40 threads; each keeps its connection instead of opening one."""
 
 
 def _sqlite_pragmas(busy_timeout_ms: int) -> Any:
@@ -47,7 +49,9 @@ def make_engine(settings: Settings) -> Engine:
         path = url.split("///", 1)[1]
         if path and path != ":memory:":
             Path(path).parent.mkdir(parents=True, exist_ok=True)
-        engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30})
+        # One connection per concurrent request thread, kept: a new SQLite connection costs its pragmas.
+        engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30},
+                               pool_size=SQLITE_POOL_SIZE, max_overflow=SQLITE_POOL_SIZE)
         event.listen(engine, "connect", _sqlite_pragmas(settings.sqlite_busy_timeout_ms))
         event.listen(engine, "begin", _sqlite_begin)
         return engine
@@ -78,6 +82,14 @@ def forget_engines() -> None:
         for engine in _engines.values():
             engine.dispose(close=False)
         _engines.clear()
+
+
+def begin_readonly(session: Session) -> None:
+    """Start `session`'s transaction as a read-only one (SQLite: deferred, no write lock).
+
+    The next commit ends it; the session's following transaction is an ordinary (writing) one.
+    """
+    session.connection(execution_options={READONLY_OPTION: True})
 
 
 def session_factory(settings: Settings, *, readonly: bool = False) -> sessionmaker[Session]:

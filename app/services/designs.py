@@ -10,6 +10,7 @@ from celery import Celery
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from app.core.db import begin_readonly
 from app.core.problems import InvalidField, NotFound, ServiceUnavailable
 from app.core.queue import DESIGN_TASK, BrokerUnavailable, enqueue
 from app.models import Design, Policy, PolicyVersion
@@ -26,10 +27,16 @@ RESULT_FIELDS = ("arrangement", "reached", "position_error_m", "tolerance_m", "j
 
 def submit_design(*, session: Session, celery_app: Celery, design_in: DesignCreate,
                   default_policy: str | None) -> Design:
-    """Store a queued design, commit, then publish its task; on a broker failure remove the row (503)."""
+    """Store a queued design, commit, then publish its task; on a broker failure remove the row (503).
+
+    The policy is resolved in a read transaction of its own, so the write lock (SQLite has one) is
+    held only for the insert.
+    """
+    begin_readonly(session)
     version = resolve_policy(session=session, ref=design_in.policy, default_policy=default_policy)
+    session.commit()
     design = Design(goal_m=list(design_in.goal.position), weights=design_in.weights.model_dump(),
-                    policy_requested=design_in.policy, policy_version_id=version.id if version else None)
+                    policy_requested=design_in.policy, policy_version=version)
     session.add(design)
     session.commit()
     try:

@@ -99,12 +99,13 @@ def resolve_policy(*, session: Session, ref: str | None, default_policy: str | N
     Raises InvalidField naming `field` for an unknown name, version or alias.
     """
     if ref is None:
-        names = [default_policy] if default_policy else [p.name for p in list_policies(session=session)]
-        for name in names:
-            policy = session.scalar(select(Policy).where(Policy.name == name))
-            alias = _alias(policy, DEFAULT_ALIAS) if policy else None
-            if alias is not None:
-                return alias.version
+        query = (select(PolicyVersion).join(PolicyAlias, PolicyAlias.version_id == PolicyVersion.id)
+                 .join(Policy, PolicyAlias.policy_id == Policy.id).where(PolicyAlias.alias == DEFAULT_ALIAS))
+        if default_policy:
+            query = query.where(Policy.name == default_policy)
+        found = session.scalars(query.order_by(Policy.name).limit(1)).first()
+        if found is not None:
+            return found
         if default_policy:
             raise InvalidField(field, f"the configured default policy {default_policy!r} has no "
                                       f"'{DEFAULT_ALIAS}' alias")

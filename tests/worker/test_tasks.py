@@ -11,6 +11,7 @@ from pathlib import Path
 
 from PIL import Image
 from sqlalchemy import update
+from sqlalchemy.orm import undefer
 
 from app.core.config import Settings
 from app.core.db import session_scope
@@ -28,8 +29,9 @@ def queue_design(settings: Settings, version_id: int | None, goal: tuple[float, 
 
 
 def load(settings: Settings, model: type[Design] | type[TrainingJob], job_id: int) -> Design | TrainingJob:
+    """The whole row (deferred columns too), detached from its session."""
     with session_scope(settings) as session:
-        row = session.get(model, job_id)
+        row = session.get(model, job_id, options=[undefer("*")])
         assert row is not None
         session.expunge(row)
         return row
