@@ -149,6 +149,12 @@ def masked(q: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return q.masked_fill(~mask, -math.inf)
 
 
+BATCH_ROWS = 8
+"""Rows per numpy matrix product in a batched forward pass: OpenBLAS runs larger products on several
+threads, which on a busy 2-core machine cost ~2.5x the CPU (measured: 5 us per row in blocks of 8,
+13-16 us in blocks of 16-147, 16 us one row at a time)."""
+
+
 class DQNPolicy:
     """A trained Q-network bound to its catalog: Q-values, greedy actions and greedy arrangements."""
 
@@ -175,9 +181,14 @@ class DQNPolicy:
         return self
 
     def _forward(self, obs: np.ndarray) -> np.ndarray:
+        """Q-values of one observation (d,) -> (n_modules,), or of a batch (n, d) -> (n, n_modules)."""
         if self._layers is None:
             with torch.no_grad():
-                return self.net(torch.from_numpy(obs.astype(np.float32)).unsqueeze(0))[0].double().numpy()
+                batch = torch.from_numpy(obs.astype(np.float32))
+                out = self.net(batch.unsqueeze(0))[0] if obs.ndim == 1 else self.net(batch)
+                return out.double().numpy()
+        if obs.ndim == 2 and len(obs) > BATCH_ROWS:
+            return np.concatenate([self._forward(obs[i:i + BATCH_ROWS]) for i in range(0, len(obs), BATCH_ROWS)])
         x = obs.astype(np.float64)
         for i, (w, b) in enumerate(self._layers):
             x = x @ w + b
@@ -215,6 +226,17 @@ class DQNPolicy:
         q = self._forward(obs)
         mask = valid_actions(self.catalog, indices, self.max_modules)
         return np.where(mask, q, -np.inf)
+
+    def q_values_batch(self, arrangements: Sequence[Arrangement | Sequence[int]],
+                       goal: Sequence[float]) -> np.ndarray:
+        """`q_values` of many arrangements for one goal, in one forward pass: (n, n_modules) float64."""
+        if not arrangements:
+            return np.zeros((0, self.n_modules))
+        rows = [self._indices(a) for a in arrangements]
+        target = np.asarray(goal, dtype=np.float32)
+        obs = np.stack([np.concatenate([encode(r, self.n_modules, self.max_modules), target]) for r in rows])
+        masks = np.stack([valid_actions(self.catalog, r, self.max_modules) for r in rows])
+        return np.where(masks, self._forward(obs), -np.inf)
 
     def greedy(self, goal: Sequence[float], weights: Weights | None = None, *, finish: bool = True) -> Arrangement:
         """The arrangement built by always taking the highest valid Q-value.

@@ -75,8 +75,16 @@ def _link_matrix(extension_m: float, twist_rad: float) -> np.ndarray:
                      [0.0, 0.0, 0.0, 1.0]])
 
 
+_LINK, _JOINT, _FIXED = 0, 1, 2
+
+
 class _Chain:
-    """The topology as fixed transforms, joints and free links, for fast tool positions."""
+    """The topology as fixed transforms, joints and free links, for fast tool positions.
+
+    `ops` lists each module as ("link", None) | ("joint", output pose) | ("fixed", output pose);
+    `_steps` is what `tip` runs: the same chain with each fixed transform folded into the step after
+    it (a joint's pose, or the next fixed one), as (kind, rotation, translation) with no slicing left.
+    """
 
     def __init__(self, topology: Arrangement) -> None:
         self.ops: list[tuple[str, np.ndarray | None]] = []
@@ -92,33 +100,59 @@ class _Chain:
                 self.ops.append(("fixed", pose(*output_origin(module))))
         self.n_joints = sum(1 for kind, _ in self.ops if kind == "joint")
         self.n_links = len(self.start_links)
+        self._compile()
 
     def fix_links(self) -> None:
         """Freeze every link at its own values: only the joint angles stay free."""
         links = iter(self.start_links)
         self.ops = [("fixed", _link_matrix(*next(links))) if kind == "link" else (kind, m) for kind, m in self.ops]
         self.start_links, self.n_links = [], 0
+        self._compile()
+
+    def _compile(self) -> None:
+        steps: list[tuple[int, np.ndarray, np.ndarray]] = []
+        pending: np.ndarray | None = None  # fixed transforms not yet folded into a step
+        for kind, matrix in self.ops:
+            if kind == "link":
+                if pending is not None:
+                    steps.append((_FIXED, pending[:3, :3].copy(), pending[:3, 3].copy()))
+                    pending = None
+                steps.append((_LINK, np.eye(3), np.zeros(3)))
+                continue
+            assert matrix is not None
+            matrix = matrix if pending is None else pending @ matrix
+            if kind == "fixed":
+                pending = matrix
+            else:
+                steps.append((_JOINT, matrix[:3, :3].copy(), matrix[:3, 3].copy()))
+                pending = None
+        if pending is not None:
+            steps.append((_FIXED, pending[:3, :3].copy(), pending[:3, 3].copy()))
+        self._steps = steps
 
     def tip(self, x: np.ndarray) -> np.ndarray:
         """Tool position (3,) in m for x = (joint angles rad..., then (extension m, twist rad) per link)."""
         rot = np.eye(3)
         pos = np.zeros(3)
-        joint, link = 0, 0
-        for kind, matrix in self.ops:
-            if kind == "link":
-                e, t = x[self.n_joints + 2 * link], x[self.n_joints + 2 * link + 1]
+        joint, column = 0, self.n_joints
+        for kind, r, p in self._steps:
+            if kind == _LINK:
+                e, t = x[column], x[column + 1]
+                column += 2
                 c, s = math.cos(t), math.sin(t)
                 pos = pos + rot @ np.array([e, -s * LINK_OFFSET_M, LINK_OFFSET_M * (1.0 + c)])
-                rot[:, 1:] = rot[:, 1:] @ np.array([[c, -s], [s, c]])  # Rx(t)
-                link += 1
+                y, z = rot[:, 1].copy(), rot[:, 2]
+                rot[:, 1] = c * y + s * z  # Rx(t)
+                rot[:, 2] = c * z - s * y
                 continue
-            assert matrix is not None
-            pos = pos + rot @ matrix[:3, 3]
-            rot = rot @ matrix[:3, :3]
-            if kind == "joint":
+            pos = pos + rot @ p
+            rot = rot @ r
+            if kind == _JOINT:
                 c, s = math.cos(x[joint]), math.sin(x[joint])
-                rot[:, :2] = rot[:, :2] @ np.array([[c, -s], [s, c]])  # Rz(q)
                 joint += 1
+                a, b = rot[:, 0].copy(), rot[:, 1]
+                rot[:, 0] = c * a + s * b  # Rz(q)
+                rot[:, 1] = c * b - s * a
         return pos
 
     def tip_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -130,29 +164,31 @@ class _Chain:
         """
         rot = np.eye(3)
         pos = np.zeros(3)
-        joint, link = 0, 0
+        joint, column = 0, self.n_joints
         turns: list[tuple[int, np.ndarray, np.ndarray]] = []  # (column, axis, pivot) of each rotation
         jac = np.zeros((3, len(x)))
-        for kind, matrix in self.ops:
-            if kind == "link":
-                column = self.n_joints + 2 * link
+        for kind, r, p in self._steps:
+            if kind == _LINK:
                 e, t = x[column], x[column + 1]
                 c, s = math.cos(t), math.sin(t)
                 jac[:, column] = rot[:, 0]
                 jac[:, column + 1] = rot @ np.array([0.0, -c * LINK_OFFSET_M, -s * LINK_OFFSET_M])
                 pos = pos + rot @ np.array([e, -s * LINK_OFFSET_M, LINK_OFFSET_M * (1.0 + c)])
-                turns.append((column + 1, rot[:, 0].copy(), pos.copy()))
-                rot[:, 1:] = rot[:, 1:] @ np.array([[c, -s], [s, c]])  # Rx(t)
-                link += 1
+                turns.append((column + 1, rot[:, 0].copy(), pos))
+                column += 2
+                y, z = rot[:, 1].copy(), rot[:, 2]
+                rot[:, 1] = c * y + s * z  # Rx(t)
+                rot[:, 2] = c * z - s * y
                 continue
-            assert matrix is not None
-            pos = pos + rot @ matrix[:3, 3]
-            rot = rot @ matrix[:3, :3]
-            if kind == "joint":
-                turns.append((joint, rot[:, 2].copy(), pos.copy()))
+            pos = pos + rot @ p
+            rot = rot @ r
+            if kind == _JOINT:
+                turns.append((joint, rot[:, 2].copy(), pos))
                 c, s = math.cos(x[joint]), math.sin(x[joint])
-                rot[:, :2] = rot[:, :2] @ np.array([[c, -s], [s, c]])  # Rz(q)
                 joint += 1
+                a, b = rot[:, 0].copy(), rot[:, 1]
+                rot[:, 0] = c * a + s * b  # Rz(q)
+                rot[:, 1] = c * b - s * a
         for column, axis, pivot in turns:
             arm = pos - pivot  # axis x arm, written out: np.cross costs ~40 us a call here
             jac[0, column] += axis[1] * arm[2] - axis[2] * arm[1]
@@ -188,8 +224,9 @@ def _levenberg_marquardt(residual: Callable[[np.ndarray], np.ndarray], x0: np.nd
                 jac[:, i] = (residual(xi) - r) / step
         used += jac_cost
         jtj, jtr = jac.T @ jac, jac.T @ r
+        scale = np.diag(np.diag(jtj) + 1e-9)
         while used < max_evaluations:
-            trial = np.clip(x - np.linalg.solve(jtj + damping * np.diag(np.diag(jtj) + 1e-9), jtr), low, high)
+            trial = np.minimum(np.maximum(x - np.linalg.solve(jtj + damping * scale, jtr), low), high)
             r_trial = residual(trial)
             used += 1
             trial_cost = float(r_trial @ r_trial)

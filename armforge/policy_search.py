@@ -276,6 +276,22 @@ def predicted_reach(policy: Any, arrangement: Arrangement, goal: list[float]) ->
     return value + module_cost(end, trained)
 
 
+def predicted_reaches(policy: Any, arrangements: list[Arrangement], goal: list[float]) -> list[float]:
+    """`predicted_reach` of each finished arm: one batched forward pass where the policy has
+    `q_values_batch` (the DQN), one call per arm otherwise."""
+    batch = getattr(policy, "q_values_batch", None)
+    if batch is None:
+        return [predicted_reach(policy, a, goal) for a in arrangements]
+    prefixes = [Arrangement(a.catalog, a.slots[:-1]) for a in arrangements]
+    q = batch(prefixes, goal)
+    trained = getattr(policy, "weights", None) or Weights()
+    out = []
+    for row, arrangement in zip(q, arrangements, strict=True):
+        value = float(row[arrangement.slots[-1].index])
+        out.append(value + module_cost(arrangement.modules[-1], trained) if np.isfinite(value) else 0.0)
+    return out
+
+
 def policy_search(policy: Any, goal: GoalLike, weights: Weights | None = None, *, cache: ReachCache,
                   config: BeamConfig | None = None, rng: np.random.Generator | None = None) -> PolicySearchResult:
     """The best reach-verified arm the policy's proposals give for `goal` (m), under `weights`."""
@@ -303,12 +319,10 @@ def policy_search(policy: Any, goal: GoalLike, weights: Weights | None = None, *
                                       candidates=len(ranked), start=start)
     derived = proposals(ranked, weights, shorten=config.shorten, cheapest_equivalents=config.cheapest_equivalents,
                         max_modules=max_modules, lighter_variants=continuous)
-    q_cache: dict[tuple[Slot, ...], float] = {}
+    estimates = dict(zip((a.slots for a in derived), predicted_reaches(policy, derived, goal_list), strict=True))
 
     def reach_estimate(a: Arrangement) -> float:
-        if a.slots not in q_cache:
-            q_cache[a.slots] = predicted_reach(policy, a, goal_list)
-        return q_cache[a.slots]
+        return estimates[a.slots]
 
     def rank(a: Arrangement) -> tuple[int, float]:
         # Fitted proposals are screened by their fit (no IK); discrete ones by the learned reach estimate.

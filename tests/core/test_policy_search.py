@@ -93,3 +93,18 @@ def test_screened_uniform_cost_on_a_discrete_catalog_is_near_the_optimum() -> No
         assert found.evaluation.reach.reached
         assert found.objective <= exact.objective + 1e-9  # exact is the optimum
         assert found.objective >= exact.objective - 0.06  # and the screened search comes close
+
+
+def test_batched_reach_predictions_equal_one_call_per_arm() -> None:
+    from armforge.design import load_designer, resolve_policy
+    from armforge.policy_search import beam_candidates, predicted_reach, predicted_reaches
+
+    designer, _ = load_designer(resolve_policy("hebi-x-dqn", None)[1])
+    goal = [0.31, -0.12, 0.24]
+    arms = [a for _, a in beam_candidates(designer, goal, Weights(), 4)]
+    derived = proposals(arms, Weights(), shorten=True, cheapest_equivalents=True, max_modules=designer.max_modules)
+    assert len(derived) > 20  # more than two of the forward pass's 8-row blocks, and a ragged last one
+    batched = predicted_reaches(designer, derived, goal)
+    single = [predicted_reach(designer, a, goal) for a in derived]
+    assert batched == pytest.approx(single, abs=1e-9)
+    assert len(set(np.round(batched, 6))) > 1  # the predictions differ between arms
