@@ -32,7 +32,7 @@ import httpx
 
 ROOT = Path(__file__).resolve().parents[1]
 POLL_S = 0.005
-LOAD_POLL_S = 1.0
+LOAD_POLL_S = 0.2
 
 
 def free_port() -> int:
@@ -86,9 +86,9 @@ def throughput(base: str, goal_list: list[list[float]], concurrency: int,
                groups: dict[str, int] | None = None) -> dict[str, float]:
     """N designs posted by `concurrency` clients; rates from the first POST to the last finish.
 
-    The finish of each design is the server's `finished_at`, so the poller can look only once a
-    second (its own requests would otherwise be a large part of the load it measures); the image
-    rate is as seen by that poller (to within a second).
+    Each design's finish is the server's `finished_at`. The poller waits on one design at a time,
+    oldest first (designs finish about in order), so it adds a few requests a second rather than
+    becoming part of the load it measures; images are waited for the same way, afterwards.
     """
     groups = groups or {}
     cpu_before = {name: group_cpu_s(pgid) for name, pgid in groups.items()}
@@ -99,31 +99,31 @@ def throughput(base: str, goal_list: list[list[float]], concurrency: int,
             ids = list(pool.map(lambda g: client.post("/designs", json={"goal": {"position": g}}).json()["id"],
                                 goal_list))
         posted_s = time.perf_counter() - start
-        finished: dict[int, float] = {}
-        images_pending = set(ids)
-        while images_pending:
-            time.sleep(LOAD_POLL_S)
-            cursor = None
-            while True:  # newest first, down to the first id posted
-                page = client.get("/designs", params={"limit": 100, **({"cursor": cursor} if cursor else {})}).json()
-                for body in page["items"]:
-                    if body["status"] in ("succeeded", "failed") and body["finished_at"]:
-                        finished[body["id"]] = dt.datetime.fromisoformat(body["finished_at"]).timestamp()
-                        if body["image_status"] != "pending":
-                            images_pending.discard(body["id"])
-                cursor = page["next_cursor"]
-                if cursor is None or min(b["id"] for b in page["items"]) <= min(ids):
-                    break
-            if time.perf_counter() - start > 600:
-                raise RuntimeError(f"{len(images_pending)} designs unfinished after 600 s")
+
+        def wait_for(design_id: int, done: Any) -> dict[str, Any]:
+            while True:
+                body: dict[str, Any] = client.get(f"/designs/{design_id}").json()
+                if done(body):
+                    return body
+                if time.perf_counter() - start > 600:
+                    raise RuntimeError(f"design {design_id} unfinished after 600 s: {body}")
+                time.sleep(LOAD_POLL_S)
+
+        finished, reached = [], 0
+        for design_id in sorted(ids):
+            body = wait_for(design_id, lambda b: b["status"] in ("succeeded", "failed"))
+            finished.append(dt.datetime.fromisoformat(body["finished_at"]).timestamp())
+            reached += bool(body.get("reached"))
+        for design_id in sorted(ids):
+            wait_for(design_id, lambda b: b["image_status"] != "pending")
         image_at = time.perf_counter() - start
     n = len(goal_list)
-    done_at = max(finished[i] for i in ids) - start_wall
+    done_at = max(finished) - start_wall
     cpu = {f"cpu_ms_per_design_{name}": 1000 * (group_cpu_s(pgid) - cpu_before[name]) / n
            for name, pgid in groups.items()}
     cpu["cpu_ms_per_design_bench_client"] = 1000 * (time.process_time() - client_before) / n
-    return {"designs": n, "concurrency": concurrency, "posted_per_s": n / posted_s, "designs_per_s": n / done_at,
-            "designs_with_image_per_s": n / image_at, "wall_s": image_at, **cpu}
+    return {"designs": n, "concurrency": concurrency, "reached_under_load": reached, "posted_per_s": n / posted_s,
+            "designs_per_s": n / done_at, "designs_with_image_per_s": n / image_at, "wall_s": image_at, **cpu}
 
 
 def main() -> int:

@@ -38,7 +38,7 @@ class Settings(BaseSettings):
     requeue_after_s: float = Field(60.0, gt=0, description="A queued job untouched this long is re-sent (s)")
     reconcile_interval_s: float = Field(10.0, gt=0, description="How often the worker's reconciler runs (s)")
     max_attempts: int = Field(3, ge=1, description="Deliveries a job gets before it ends failed")
-    broker_poll_interval_s: float = Field(0.02, gt=0, description="Polling interval of Redis-less transports (s)")
+    broker_poll_interval_s: float = Field(0.005, gt=0, description="Polling interval of Redis-less transports (s)")
     publish_timeout_s: float = Field(2.0, gt=0, description="Give up publishing a task after this long (s)")
     cancel_poll_interval_s: float = Field(1.0, ge=0, description="How often training re-reads its cancel flag (s)")
     worker_nice: int = Field(0, ge=0, le=19, description="CPU niceness a worker lowers itself to at start "
