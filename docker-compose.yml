@@ -1,6 +1,6 @@
-# armforge on Redis + PostgreSQL: `API_KEY=... docker compose up --scale worker=3`.
-# The API is on http://localhost:8000; workers scale horizontally (each takes designs, renders and
-# training jobs); `migrate` upgrades the schema and registers the shipped policies before either starts.
+# armforge on Redis + PostgreSQL: `API_KEY=... docker compose up --scale worker=3 --scale renderer=2`.
+# The API is on http://localhost:8000; workers (designs and training jobs) and renderers (pictures)
+# scale horizontally; `migrate` upgrades the schema and registers the shipped policies before any starts.
 x-armforge: &armforge
   build: .
   image: armforge:latest
@@ -55,8 +55,19 @@ services:
 
   worker:
     <<: *armforge
-    command: ["celery", "-A", "worker.celery_app", "worker", "-Q", "designs,training,renders",
+    command: ["celery", "-A", "worker.celery_app", "worker", "-Q", "designs,training",
               "--concurrency", "2", "--loglevel", "INFO"]
+    depends_on:
+      migrate: {condition: service_completed_successfully}
+      redis: {condition: service_healthy}
+
+  # Pictures on their own workers with a quarter of the CPU weight, as `make run` does with
+  # WORKER_NICE: a design's verified answer never waits behind a render of an earlier one.
+  renderer:
+    <<: *armforge
+    command: ["celery", "-A", "worker.celery_app", "worker", "-Q", "renders",
+              "--concurrency", "1", "--loglevel", "INFO"]
+    cpu_shares: 256
     depends_on:
       migrate: {condition: service_completed_successfully}
       redis: {condition: service_healthy}
