@@ -31,16 +31,24 @@ MAX_METRICS_POINTS = 500
 PROGRESS_WRITE_INTERVAL_S = 0.5
 
 
+WARM_UP_GOAL_M = (0.3, 0.2, 0.2)
+
+
 def warm_up() -> None:
-    """Import the designer and its engines in this pool child so the first task is not a cold start."""
+    """Make this pool child's first task a warm one: import the designer and the renderer, and design
+    one arm with the shipped default policy (its PyBullet client, caches and code paths; the first
+    design of a cold child took ~1.3 s, a warm one ~0.08 s)."""
     try:
         import torch
 
         torch.set_num_threads(1)
         for module in ("armforge.design", "armforge.render"):
             importlib.import_module(module)
+        from armforge.design import design
+
+        design(list(WARM_UP_GOAL_M))
     except Exception:  # the task will report the real error
-        log.warning("warm-up import failed", exc_info=True)
+        log.warning("warm-up failed", exc_info=True)
 
 
 _senders: dict[tuple[str, str], Celery] = {}
