@@ -18,7 +18,7 @@ from sqlalchemy import update
 
 from app.core.config import Settings, get_settings
 from app.core.db import session_scope
-from app.core.queue import DESIGN_TASK, RENDER_TASK, TRAIN_TASK, BrokerUnavailable, enqueue, make_celery
+from app.core.queue import DESIGN_QUEUE, DESIGN_TASK, RENDER_TASK, TRAIN_TASK, BrokerUnavailable, enqueue, make_celery
 from app.models import Design, PolicyVersion, TrainingJob, utcnow
 from app.services.registry import ArtifactCorrupt, artifact_path, register_version
 from worker.celery_app import celery_app
@@ -44,6 +44,9 @@ def warm_up() -> None:
         torch.set_num_threads(1)
         for module in ("armforge.design", "armforge.render"):
             importlib.import_module(module)
+        consumed = set(celery_app.amqp.queues.consume_from or ())  # this worker's -Q, set before the fork
+        if consumed and DESIGN_QUEUE not in consumed:
+            return  # a renders- or training-only worker designs nothing
         from armforge.design import design
 
         design(list(WARM_UP_GOAL_M))
