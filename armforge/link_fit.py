@@ -78,6 +78,16 @@ def _link_matrix(extension_m: float, twist_rad: float) -> np.ndarray:
 _LINK, _JOINT, _FIXED = 0, 1, 2
 
 
+def _turn(rot: np.ndarray, i: int, j: int, c: float, s: float) -> None:
+    """Rotate frame `rot` in place about its third axis: columns (i, j) = (0, 1) is Rz, (1, 2) is Rx.
+
+    Column-wise, because `rot[:, i:j+1] @ [[c, -s], [s, c]]` builds two small arrays per call.
+    """
+    a, b = rot[:, i].copy(), rot[:, j]
+    rot[:, i] = c * a + s * b
+    rot[:, j] = c * b - s * a
+
+
 class _Chain:
     """The topology as fixed transforms, joints and free links, for fast tool positions.
 
@@ -141,18 +151,14 @@ class _Chain:
                 column += 2
                 c, s = math.cos(t), math.sin(t)
                 pos = pos + rot @ np.array([e, -s * LINK_OFFSET_M, LINK_OFFSET_M * (1.0 + c)])
-                y, z = rot[:, 1].copy(), rot[:, 2]
-                rot[:, 1] = c * y + s * z  # Rx(t)
-                rot[:, 2] = c * z - s * y
+                _turn(rot, 1, 2, c, s)  # Rx(t)
                 continue
             pos = pos + rot @ p
             rot = rot @ r
             if kind == _JOINT:
                 c, s = math.cos(x[joint]), math.sin(x[joint])
                 joint += 1
-                a, b = rot[:, 0].copy(), rot[:, 1]
-                rot[:, 0] = c * a + s * b  # Rz(q)
-                rot[:, 1] = c * b - s * a
+                _turn(rot, 0, 1, c, s)  # Rz(q)
         return pos
 
     def tip_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -176,9 +182,7 @@ class _Chain:
                 pos = pos + rot @ np.array([e, -s * LINK_OFFSET_M, LINK_OFFSET_M * (1.0 + c)])
                 turns.append((column + 1, rot[:, 0].copy(), pos))
                 column += 2
-                y, z = rot[:, 1].copy(), rot[:, 2]
-                rot[:, 1] = c * y + s * z  # Rx(t)
-                rot[:, 2] = c * z - s * y
+                _turn(rot, 1, 2, c, s)  # Rx(t)
                 continue
             pos = pos + rot @ p
             rot = rot @ r
@@ -186,9 +190,7 @@ class _Chain:
                 turns.append((joint, rot[:, 2].copy(), pos))
                 c, s = math.cos(x[joint]), math.sin(x[joint])
                 joint += 1
-                a, b = rot[:, 0].copy(), rot[:, 1]
-                rot[:, 0] = c * a + s * b  # Rz(q)
-                rot[:, 1] = c * b - s * a
+                _turn(rot, 0, 1, c, s)  # Rz(q)
         for column, axis, pivot in turns:
             arm = pos - pivot  # axis x arm, written out: np.cross costs ~40 us a call here
             jac[0, column] += axis[1] * arm[2] - axis[2] * arm[1]

@@ -266,14 +266,17 @@ def predicted_reach(policy: Any, arrangement: Arrangement, goal: list[float]) ->
     With gamma = 1 the end-effector's Q-value is its step reward (minus its cost under the weights the
     policy was trained for) plus the terminal reach reward.
     """
-    end = arrangement.modules[-1]
-    prefix = Arrangement(arrangement.catalog, arrangement.slots[:-1])
-    q, _ = _q_and_link(policy, prefix, goal)
+    q, _ = _q_and_link(policy, Arrangement(arrangement.catalog, arrangement.slots[:-1]), goal)
+    return _reach_from_q(policy, q, arrangement)
+
+
+def _reach_from_q(policy: Any, q: np.ndarray, arrangement: Arrangement) -> float:
+    """The reach estimate of a finished arm from the Q-values of its prefix (see `predicted_reach`)."""
     value = float(q[arrangement.slots[-1].index])
     if not np.isfinite(value):
         return 0.0
     trained = getattr(policy, "weights", None) or Weights()
-    return value + module_cost(end, trained)
+    return value + module_cost(arrangement.modules[-1], trained)
 
 
 def predicted_reaches(policy: Any, arrangements: list[Arrangement], goal: list[float]) -> list[float]:
@@ -282,14 +285,8 @@ def predicted_reaches(policy: Any, arrangements: list[Arrangement], goal: list[f
     batch = getattr(policy, "q_values_batch", None)
     if batch is None:
         return [predicted_reach(policy, a, goal) for a in arrangements]
-    prefixes = [Arrangement(a.catalog, a.slots[:-1]) for a in arrangements]
-    q = batch(prefixes, goal)
-    trained = getattr(policy, "weights", None) or Weights()
-    out = []
-    for row, arrangement in zip(q, arrangements, strict=True):
-        value = float(row[arrangement.slots[-1].index])
-        out.append(value + module_cost(arrangement.modules[-1], trained) if np.isfinite(value) else 0.0)
-    return out
+    q = batch([Arrangement(a.catalog, a.slots[:-1]) for a in arrangements], goal)
+    return [_reach_from_q(policy, row, a) for row, a in zip(q, arrangements, strict=True)]
 
 
 def policy_search(policy: Any, goal: GoalLike, weights: Weights | None = None, *, cache: ReachCache,
