@@ -11,10 +11,11 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.core.db import begin_readonly
-from app.core.problems import InvalidField, NotFound, ServiceUnavailable
-from app.core.queue import DESIGN_TASK, BrokerUnavailable, enqueue
+from app.core.problems import InvalidField, NotFound
+from app.core.queue import DESIGN_TASK
 from app.models import Design, Policy, PolicyVersion
 from app.schemas import DesignCreate, DesignLinks, DesignPublic, PolicyRef
+from app.services.jobs import store_and_enqueue
 from app.services.registry import resolve_policy
 
 MAX_ID = 2**31 - 1
@@ -37,15 +38,7 @@ def submit_design(*, session: Session, celery_app: Celery, design_in: DesignCrea
     session.commit()
     design = Design(goal_m=list(design_in.goal.position), weights=design_in.weights.model_dump(),
                     policy_requested=design_in.policy, policy_version=version)
-    session.add(design)
-    session.commit()
-    try:
-        enqueue(celery_app, DESIGN_TASK, design.id)
-    except BrokerUnavailable as exc:
-        session.delete(design)
-        session.commit()
-        raise ServiceUnavailable(f"the job queue is unavailable; nothing was stored ({exc})") from exc
-    return design
+    return store_and_enqueue(session=session, celery_app=celery_app, row=design, task=DESIGN_TASK)
 
 
 def get_design(*, session: Session, design_id: int) -> Design:

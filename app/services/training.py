@@ -7,11 +7,12 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from app.core.db import rows_changed
-from app.core.problems import Conflict, InvalidField, NotFound, ServiceUnavailable
-from app.core.queue import TRAIN_TASK, BrokerUnavailable, enqueue
+from app.core.problems import Conflict, InvalidField, NotFound
+from app.core.queue import TRAIN_TASK
 from app.models import PolicyVersion, TrainingJob, utcnow
 from app.schemas import PolicyRef, Progress, TrainingJobCreate, TrainingJobLinks, TrainingJobPublic
 from app.services.designs import decode_cursor, encode_cursor
+from app.services.jobs import store_and_enqueue
 from armforge.catalog import builtin_catalogs
 
 TERMINAL = ("succeeded", "failed", "cancelled")
@@ -30,15 +31,7 @@ def submit_training_job(*, session: Session, celery_app: Celery, job_in: Trainin
                       hyperparameters=dict(job_in.hyperparameters),
                       policy_name=job_in.policy_name or job_in.algorithm, submitted_by=submitted_by,
                       progress={"episode": 0, "total": job_in.episodes}, metrics=[])
-    session.add(job)
-    session.commit()
-    try:
-        enqueue(celery_app, TRAIN_TASK, job.id)
-    except BrokerUnavailable as exc:
-        session.delete(job)
-        session.commit()
-        raise ServiceUnavailable(f"the job queue is unavailable; nothing was stored ({exc})") from exc
-    return job
+    return store_and_enqueue(session=session, celery_app=celery_app, row=job, task=TRAIN_TASK)
 
 
 def get_training_job(*, session: Session, job_id: int) -> TrainingJob:
