@@ -23,7 +23,6 @@ import os
 import random
 import shutil
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -40,25 +39,10 @@ import httpx
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-PG_BIN = Path("/usr/lib/postgresql/15/bin")
+from scripts import localservers  # noqa: E402 (needs ROOT on the path)
+from scripts.localservers import HOST, free_port  # noqa: E402
+
 POLL_S = 0.2
-HOST = "127.0.0.1"
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind((HOST, 0))
-        return int(sock.getsockname()[1])
-
-
-def wait_for_port(port: int, timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as sock:
-            if sock.connect_ex((HOST, port)) == 0:
-                return
-        time.sleep(0.05)
-    raise RuntimeError(f"nothing listened on port {port} within {timeout_s} s")
 
 
 def stop(process: subprocess.Popen[bytes], timeout_s: float = 30) -> None:
@@ -75,16 +59,9 @@ def stop(process: subprocess.Popen[bytes], timeout_s: float = 30) -> None:
 
 @contextmanager
 def redis_server(workdir: Path) -> Iterator[str]:
-    binary = shutil.which("redis-server")
-    if binary is None:
-        raise SystemExit("redis-server is not installed (scripts/system-deps.sh installs it)")
     port = free_port()
-    workdir.mkdir(parents=True)
-    process = subprocess.Popen([binary, "--port", str(port), "--bind", HOST, "--save", "", "--appendonly", "no",
-                                "--dir", str(workdir)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                               start_new_session=True)
+    process = localservers.start_redis(workdir, port, new_session=True)
     try:
-        wait_for_port(port)
         yield f"redis://{HOST}:{port}/0"
     finally:
         stop(process)
@@ -92,33 +69,13 @@ def redis_server(workdir: Path) -> Iterator[str]:
 
 @contextmanager
 def postgres_server(base: Path) -> Iterator[str]:
-    """A throwaway PostgreSQL 15 cluster (as the `postgres` user when run as root); yields its URL."""
-    if not (PG_BIN / "initdb").exists():
-        raise SystemExit(f"PostgreSQL 15 is not installed at {PG_BIN}")
-    datadir, sockets = base / "data", base / "sockets"
-    sockets.mkdir(parents=True)
-    run_as: list[str] = []
-    if os.geteuid() == 0:
-        run_as = ["runuser", "-u", "postgres", "--"]
-        for path in (base, sockets):
-            shutil.chown(path, "postgres")
-        for parent in [base, *base.parents]:  # postgres must reach its data directory
-            if parent == Path("/"):
-                break
-            parent.chmod(parent.stat().st_mode | 0o011)
-    port = free_port()
-    subprocess.run([*run_as, str(PG_BIN / "initdb"), "-D", str(datadir), "-U", "armforge", "-A", "trust",
-                    "--no-sync", "-E", "UTF8"], check=True, capture_output=True)
-    options = f"-p {port} -k {sockets} -c listen_addresses={HOST} -c max_connections=200"
-    subprocess.run([*run_as, str(PG_BIN / "pg_ctl"), "-D", str(datadir), "-o", options, "-l",
-                    str(base / "postgres.log"), "-w", "-t", "60", "start"], check=True, capture_output=True)
+    """A throwaway PostgreSQL 15 cluster with one database, `armforge`; yields its URL."""
+    cluster = localservers.start_postgres(base, options="-c max_connections=200")
     try:
-        subprocess.run([*run_as, str(PG_BIN / "createdb"), "-h", HOST, "-p", str(port), "-U", "armforge",
-                        "armforge"], check=True, capture_output=True)
-        yield f"postgresql://armforge@{HOST}:{port}/armforge"
+        cluster.pg("createdb", "-h", HOST, "-p", str(cluster.port), "-U", "armforge", "armforge")
+        yield f"postgresql://armforge@{HOST}:{cluster.port}/armforge"
     finally:
-        subprocess.run([*run_as, str(PG_BIN / "pg_ctl"), "-D", str(datadir), "-m", "fast", "-w", "stop"],
-                       check=False, capture_output=True)
+        cluster.stop()
 
 
 @contextmanager
@@ -134,7 +91,8 @@ def service(env: dict[str, str], data_dir: Path) -> Iterator[str]:
     celery = [py, "-m", "celery", "-A", "worker.celery_app", "worker", "--loglevel", "WARNING"]
     processes = [
         subprocess.Popen([*celery, "-Q", "designs,training", "-c", "2", "-n", "designs@%h"], **common),  # type: ignore[call-overload]
-        subprocess.Popen([*celery, "-Q", "renders", "-c", "1", "-n", "renders@%h"], **common),  # type: ignore[call-overload]
+        subprocess.Popen([*celery, "-Q", "renders", "-c", "1", "-n", "renders@%h"],  # type: ignore[call-overload]
+                         **{**common, "env": {**env, "WORKER_NICE": "10"}}),  # as scripts/serve.sh lowers it
         subprocess.Popen([py, "-m", "uvicorn", "--factory", "app.main:create_app", "--host", HOST, "--port",
                           str(port), "--log-level", "warning"], **common),  # type: ignore[call-overload]
     ]

@@ -1,17 +1,14 @@
 """Shared fixtures: real redis-server and PostgreSQL servers on free localhost ports in temp dirs.
 
 They install nothing (`make test` installs the Debian packages through scripts/system-deps.sh) and
-start one server of each kind per test session. PostgreSQL refuses to run as root, so as root the
-cluster is initialised and started as the `postgres` system user.
+start one server of each kind per test session, through scripts/localservers.py (which
+scripts/load.py uses too). PostgreSQL refuses to run as root, so as root the cluster is initialised
+and started as the `postgres` system user.
 """
 
 from __future__ import annotations
 
-import os
-import shutil
-import socket
 import subprocess
-import time
 import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -19,24 +16,10 @@ from pathlib import Path
 
 import pytest
 
-PG_BIN = Path("/usr/lib/postgresql/15/bin")
+from scripts import localservers
+from scripts.localservers import free_port, wait_for_port
 
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def wait_for_port(port: int, timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as sock:
-            if sock.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise RuntimeError(f"nothing listened on port {port} within {timeout_s} s")
+__all__ = ["free_port", "wait_for_port"]  # imported from here by the tests
 
 
 @dataclass
@@ -56,16 +39,8 @@ class RedisServer:
 
 
 def start_redis(workdir: Path, port: int | None = None) -> RedisServer:
-    binary = shutil.which("redis-server")
-    if binary is None:
-        pytest.fail("redis-server is not installed (run `make test`, which installs it)")
     port = port or free_port()
-    workdir.mkdir(parents=True, exist_ok=True)
-    process = subprocess.Popen([binary, "--port", str(port), "--bind", "127.0.0.1", "--save", "",
-                                "--appendonly", "no", "--daemonize", "no", "--dir", str(workdir)],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    wait_for_port(port)
-    return RedisServer(port, process, workdir)
+    return RedisServer(port, localservers.start_redis(workdir, port), workdir)
 
 
 @pytest.fixture(scope="session")
@@ -76,12 +51,7 @@ def redis_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RedisServ
     server.process.wait(timeout=10)
 
 
-@dataclass
-class PostgresServer:
-    port: int
-    datadir: Path
-    run_as: list[str]
-
+class PostgresServer(localservers.PostgresCluster):
     def url(self, database: str = "postgres") -> str:
         return f"postgresql+psycopg://armforge@127.0.0.1:{self.port}/{database}"
 
@@ -98,30 +68,12 @@ class PostgresServer:
 
 @pytest.fixture(scope="session")
 def postgres_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[PostgresServer]:
-    if not (PG_BIN / "initdb").exists():
-        pytest.fail(f"PostgreSQL 15 is not installed at {PG_BIN} (run `make test`, which installs it)")
-    base = tmp_path_factory.mktemp("postgres")
-    datadir, sockets = base / "data", base / "sockets"
-    sockets.mkdir()
-    run_as: list[str] = []
-    if os.geteuid() == 0:
-        run_as = ["runuser", "-u", "postgres", "--"]
-        shutil.chown(base, "postgres")
-        shutil.chown(sockets, "postgres")
-        base.chmod(0o755)
-        for parent in base.parents:  # postgres must be able to reach its data directory
-            if parent == Path("/"):
-                break
-            parent.chmod(parent.stat().st_mode | 0o011)
-    port = free_port()
-    subprocess.run([*run_as, str(PG_BIN / "initdb"), "-D", str(datadir), "-U", "armforge", "-A", "trust",
-                    "--no-sync", "-E", "UTF8"], check=True, capture_output=True)
-    options = f"-p {port} -k {sockets} -c listen_addresses=127.0.0.1 -c fsync=off -c full_page_writes=off"
-    subprocess.run([*run_as, str(PG_BIN / "pg_ctl"), "-D", str(datadir), "-o", options, "-l",
-                    str(base / "postgres.log"), "-w", "-t", "60", "start"], check=True, capture_output=True)
-    yield PostgresServer(port, datadir, run_as)
-    subprocess.run([*run_as, str(PG_BIN / "pg_ctl"), "-D", str(datadir), "-m", "immediate", "-w", "stop"],
-                   check=False, capture_output=True)
+    # No durability needed: the cluster is thrown away with the session.
+    cluster = localservers.start_postgres(tmp_path_factory.mktemp("postgres"),
+                                          options="-c fsync=off -c full_page_writes=off")
+    server = PostgresServer(cluster.port, cluster.datadir, cluster.run_as)
+    yield server
+    server.stop("immediate")
 
 
 @pytest.fixture(scope="session")
