@@ -1,8 +1,10 @@
-"""Service benchmark on the embedded default: `python scripts/bench_service.py [--json]`.
+"""Service benchmark: `python scripts/bench_service.py [--backend embedded|production] [--json]`.
 
-Starts what `make run` starts, in a temporary data directory: migrations, the shipped policies, one
-Celery worker (prefork, concurrency 2, filesystem broker, SQLite) and uvicorn on a free port. After
-a warm-up it measures, over real HTTP with httpx:
+Starts what `make run` starts, in a temporary data directory (scripts/stack.py): migrations, the
+shipped policies, a designs+training worker (prefork, 2 children), a renders worker (1 child, nice
+10) and uvicorn on a free port, on the embedded default (filesystem broker, SQLite) or, with
+`--backend production`, on a redis-server and a PostgreSQL 15 cluster started here. After a
+warm-up it measures, over real HTTP with httpx:
 - latency, one design at a time: POST /designs until GET says succeeded (image excluded), and until
   the image is ready (image included), polled every 5 ms;
 - sustained throughput: N designs submitted by C concurrent clients, designs/s from the first POST
@@ -17,28 +19,24 @@ import datetime as dt
 import json
 import os
 import random
-import signal
-import socket
+import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
 import httpx
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from scripts.stack import postgres_server, redis_server, service  # noqa: E402 (needs ROOT on the path)
+
 POLL_S = 0.005
 LOAD_POLL_S = 0.2
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def goals(n: int, seed: int) -> list[list[float]]:
@@ -67,7 +65,11 @@ def one(client: httpx.Client, goal: list[float]) -> dict[str, float | bool]:
 
 
 def group_cpu_s(pgid: int) -> float:
-    """CPU seconds (user + system) used so far by the live processes of one process group."""
+    """CPU seconds (user + system) used so far by the live processes of one process group.
+
+    Also counts the direct children of the group's leader that moved to groups of their own, as
+    each PostgreSQL backend does (the postmaster's children call setsid).
+    """
     ticks = os.sysconf("SC_CLK_TCK")
     total = 0.0
     for entry in Path("/proc").iterdir():
@@ -77,7 +79,7 @@ def group_cpu_s(pgid: int) -> float:
             fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
         except OSError:  # the process ended meanwhile
             continue
-        if int(fields[2]) == pgid:  # fields[0] is the state; pgrp is the third field after the name
+        if pgid in (int(fields[1]), int(fields[2])):  # after the state: the parent's pid, the process group
             total += (int(fields[11]) + int(fields[12])) / ticks
     return total
 
@@ -128,51 +130,36 @@ def throughput(base: str, goal_list: list[list[float]], concurrency: int,
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--backend", choices=("embedded", "production"), default="embedded")
     parser.add_argument("--latency-samples", type=int, default=50)
     parser.add_argument("--designs", type=int, default=200)
     parser.add_argument("--concurrency", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    data_dir = Path(tempfile.mkdtemp(prefix="armforge-bench-"))
+    scratch = Path(tempfile.mkdtemp(prefix=f"armforge-bench-{args.backend}-"))
+    os.chmod(scratch, 0o755)  # the PostgreSQL cluster's owner must reach its directory
+    data_dir = scratch / "var"
+    data_dir.mkdir()
     env = {**os.environ, "DATA_DIR": str(data_dir)}
-    py = sys.executable
-    subprocess.run([py, "-m", "app.cli", "migrate"], cwd=ROOT, env=env, check=True, capture_output=True)
-    subprocess.run([py, "-m", "worker.register_defaults"], cwd=ROOT, env=env, check=True, capture_output=True)
-    port = free_port()
-    logs = (data_dir / "worker.log").open("wb"), (data_dir / "api.log").open("wb")
-    worker = subprocess.Popen([py, "-m", "celery", "-A", "worker.celery_app", "worker", "-Q", "designs,training",
-                               "-c", "2", "--loglevel", "WARNING", "-n", "designs@%h"], cwd=ROOT, env=env,
-                              stdout=logs[0], stderr=subprocess.STDOUT, start_new_session=True)
-    renderer = subprocess.Popen([py, "-m", "celery", "-A", "worker.celery_app", "worker",
-                                 "-Q", "renders",
-                                 "-c", "1", "--loglevel", "WARNING", "-n", "renders@%h"], cwd=ROOT,
-                                env={**env, "WORKER_NICE": "10"}, stdout=logs[0], stderr=subprocess.STDOUT,
-                                start_new_session=True)
-    api = subprocess.Popen([py, "-m", "uvicorn", "--factory", "app.main:create_app", "--port", str(port),
-                            "--log-level", "warning"], cwd=ROOT, env=env, stdout=logs[1], stderr=subprocess.STDOUT,
-                           start_new_session=True)
-    base = f"http://127.0.0.1:{port}"
-    try:
-        with httpx.Client(base_url=base, timeout=30) as client:
-            deadline = time.monotonic() + 120
-            while time.monotonic() < deadline:
-                try:
-                    if client.get("/readyz").status_code == 200:
-                        break
-                except httpx.TransportError:
-                    pass
-                time.sleep(0.2)
-            else:
-                raise RuntimeError("service never became ready")
+    servers: dict[str, int] = {}
+    with ExitStack() as stack:
+        if args.backend == "production":
+            redis = stack.enter_context(redis_server(scratch / "redis"))
+            postgres = stack.enter_context(postgres_server(scratch / "postgres"))
+            env["REDIS_URL"], env["DATABASE_URL"] = redis.url, postgres.url
+            servers = {"redis": redis.pgid, "postgres": postgres.pgid}
+        running = stack.enter_context(service(env, data_dir, ready_timeout_s=120))
+        with httpx.Client(base_url=running.base, timeout=30) as client:
             for goal in goals(10, args.seed + 1):  # warm both pool children
                 one(client, goal)
             samples = [one(client, g) for g in goals(args.latency_samples, args.seed)]
         done = sorted(s["done_s"] for s in samples)
         image = sorted(s["image_s"] for s in samples)
-        load = throughput(base, goals(args.designs, args.seed + 2), args.concurrency,
-                          {"api": api.pid, "design_worker": worker.pid, "render_worker": renderer.pid})
+        load = throughput(running.base, goals(args.designs, args.seed + 2), args.concurrency,
+                          {**running.groups(), **servers})
         result: dict[str, Any] = {
+            "backend": args.backend,
             "latency_samples": len(samples),
             "p50_ms_image_excluded": 1000 * statistics.median(done),
             "p95_ms_image_excluded": 1000 * done[int(0.95 * (len(done) - 1))],
@@ -182,14 +169,7 @@ def main() -> int:
             "images_ready": sum(bool(s["image_ok"]) for s in samples), **load,
             "load_average": os.getloadavg()[0],
         }
-    finally:
-        for process in (api, worker, renderer):
-            os.killpg(process.pid, signal.SIGTERM)
-        for process in (api, worker, renderer):
-            try:
-                process.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                os.killpg(process.pid, signal.SIGKILL)
+    shutil.rmtree(scratch, ignore_errors=True)
     if args.json:
         print(json.dumps(result, indent=2))
     else:

@@ -22,16 +22,13 @@ import json
 import os
 import random
 import shutil
-import signal
 import statistics
-import subprocess
 import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import ExitStack, contextmanager
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -39,80 +36,9 @@ import httpx
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from scripts import localservers  # noqa: E402 (needs ROOT on the path)
-from scripts.localservers import HOST, free_port  # noqa: E402
+from scripts.stack import postgres_server, redis_server, service  # noqa: E402 (needs ROOT on the path)
 
 POLL_S = 0.2
-
-
-def stop(process: subprocess.Popen[bytes], timeout_s: float = 30) -> None:
-    """SIGTERM the process group it leads, then SIGKILL it if it lingers."""
-    if process.poll() is not None:
-        return
-    os.killpg(process.pid, signal.SIGTERM)
-    try:
-        process.wait(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        os.killpg(process.pid, signal.SIGKILL)
-        process.wait(timeout=10)
-
-
-@contextmanager
-def redis_server(workdir: Path) -> Iterator[str]:
-    port = free_port()
-    process = localservers.start_redis(workdir, port, new_session=True)
-    try:
-        yield f"redis://{HOST}:{port}/0"
-    finally:
-        stop(process)
-
-
-@contextmanager
-def postgres_server(base: Path) -> Iterator[str]:
-    """A throwaway PostgreSQL 15 cluster with one database, `armforge`; yields its URL."""
-    cluster = localservers.start_postgres(base, options="-c max_connections=200")
-    try:
-        cluster.pg("createdb", "-h", HOST, "-p", str(cluster.port), "-U", "armforge", "armforge")
-        yield f"postgresql://armforge@{HOST}:{cluster.port}/armforge"
-    finally:
-        cluster.stop()
-
-
-@contextmanager
-def service(env: dict[str, str], data_dir: Path) -> Iterator[str]:
-    """Migrations, shipped policies, the two workers of scripts/serve.sh and uvicorn; yields the base URL."""
-    py = sys.executable
-    for module in ("app.cli", "worker.register_defaults"):
-        args = [py, "-m", module] + (["migrate"] if module == "app.cli" else [])
-        subprocess.run(args, cwd=ROOT, env=env, check=True, capture_output=True)
-    port = free_port()
-    log = (data_dir / "service.log").open("wb")
-    common = {"cwd": ROOT, "env": env, "stdout": log, "stderr": subprocess.STDOUT, "start_new_session": True}
-    celery = [py, "-m", "celery", "-A", "worker.celery_app", "worker", "--loglevel", "WARNING"]
-    processes = [
-        subprocess.Popen([*celery, "-Q", "designs,training", "-c", "2", "-n", "designs@%h"], **common),  # type: ignore[call-overload]
-        subprocess.Popen([*celery, "-Q", "renders", "-c", "1", "-n", "renders@%h"],  # type: ignore[call-overload]
-                         **{**common, "env": {**env, "WORKER_NICE": "10"}}),  # as scripts/serve.sh lowers it
-        subprocess.Popen([py, "-m", "uvicorn", "--factory", "app.main:create_app", "--host", HOST, "--port",
-                          str(port), "--log-level", "warning"], **common),  # type: ignore[call-overload]
-    ]
-    try:
-        base = f"http://{HOST}:{port}"
-        deadline = time.monotonic() + 180
-        with httpx.Client(base_url=base, timeout=10) as client:
-            while True:
-                try:
-                    if client.get("/readyz").status_code == 200:
-                        break
-                except httpx.TransportError:
-                    pass
-                if time.monotonic() > deadline or any(p.poll() is not None for p in processes):
-                    raise RuntimeError(f"service never became ready; see {data_dir / 'service.log'}")
-                time.sleep(0.2)
-        yield base
-    finally:
-        for process in reversed(processes):
-            stop(process)
 
 
 @dataclass
@@ -256,9 +182,9 @@ def main() -> int:
     deadline = time.monotonic() + args.max_s
     with ExitStack() as stack:
         if args.backend == "production":
-            env["REDIS_URL"] = stack.enter_context(redis_server(scratch / "redis"))
-            env["DATABASE_URL"] = stack.enter_context(postgres_server(scratch / "postgres"))
-        base = stack.enter_context(service(env, data_dir))
+            env["REDIS_URL"] = stack.enter_context(redis_server(scratch / "redis")).url
+            env["DATABASE_URL"] = stack.enter_context(postgres_server(scratch / "postgres")).url
+        base = stack.enter_context(service(env, data_dir)).base
         with httpx.Client(base_url=base, timeout=30) as client:  # warm both pool children
             for i in range(WARM_UP):
                 location = client.post("/designs", json={"goal": {"position": [0.3, 0.2, 0.1 + 0.02 * i]}}).headers[
