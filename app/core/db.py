@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.config import Settings
 
 _engines: dict[str, Engine] = {}
+_makers: dict[tuple[str, bool], sessionmaker[Session]] = {}
 READONLY_OPTION = "armforge_readonly"
 _lock = threading.Lock()
 SQLITE_POOL_SIZE = 40
@@ -74,6 +75,7 @@ def dispose_engines() -> None:
         for engine in _engines.values():
             engine.dispose()
         _engines.clear()
+        _makers.clear()
 
 
 def forget_engines() -> None:
@@ -82,6 +84,7 @@ def forget_engines() -> None:
         for engine in _engines.values():
             engine.dispose(close=False)
         _engines.clear()
+        _makers.clear()
 
 
 def begin_readonly(session: Session) -> None:
@@ -93,11 +96,19 @@ def begin_readonly(session: Session) -> None:
 
 
 def session_factory(settings: Settings, *, readonly: bool = False) -> sessionmaker[Session]:
-    """Sessions on the settings' engine; `readonly` ones never take SQLite's write lock."""
-    engine = get_engine(settings)
-    if readonly:
-        engine = engine.execution_options(**{READONLY_OPTION: True})
-    return sessionmaker(bind=engine, expire_on_commit=False)
+    """Sessions on the settings' engine; `readonly` ones never take SQLite's write lock.
+
+    Kept per database and mode: each sessionmaker defines a Session subclass with its own event
+    dispatch, which cost ~0.2 ms of CPU per request when made anew (docs/BENCHMARKS.md).
+    """
+    key = (settings.sqlalchemy_url, readonly)
+    maker = _makers.get(key)
+    if maker is None:
+        engine = get_engine(settings)
+        if readonly:
+            engine = engine.execution_options(**{READONLY_OPTION: True})
+        maker = _makers.setdefault(key, sessionmaker(bind=engine, expire_on_commit=False))
+    return maker
 
 
 @contextmanager

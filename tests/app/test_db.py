@@ -39,3 +39,15 @@ def test_begin_readonly_reads_while_another_session_holds_the_write_lock(quick_s
     finally:
         writer.rollback()
         writer.close()
+
+
+def test_session_factories_are_kept_per_database_and_mode_until_engines_are_dropped(quick_settings: Settings) -> None:
+    writing, reading = session_factory(quick_settings), session_factory(quick_settings, readonly=True)
+    assert session_factory(quick_settings) is writing and session_factory(quick_settings, readonly=True) is reading
+    assert reading is not writing
+    engine = writing.kw["bind"]
+    dispose_engines()
+    fresh = session_factory(quick_settings)
+    assert fresh is not writing and fresh.kw["bind"] is not engine  # never a maker on a disposed engine
+    with fresh() as session:
+        assert session.execute(text("SELECT 1")).scalar_one() == 1
