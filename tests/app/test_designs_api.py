@@ -158,6 +158,22 @@ def test_urdf_and_images_wait_for_the_result_then_serve_it(client: TestClient, s
     assert client.get(f"/designs/{design_id}/thumbnail.png").content == b"\x89PNG-small"
 
 
+def test_polling_a_design_says_when_to_poll_again_until_it_and_its_picture_are_done(client: TestClient,
+                                                                                   settings: Settings) -> None:
+    design_id = client.post("/designs", json=GOAL).json()["id"]
+    assert int(client.get(f"/designs/{design_id}").headers["retry-after"]) >= 1  # queued
+    with session_scope(settings) as session:
+        session.execute(update(Design).where(Design.id == design_id).values(status="succeeded"))
+    assert client.get(f"/designs/{design_id}").json()["image_status"] == "pending"
+    assert "retry-after" in client.get(f"/designs/{design_id}").headers  # the picture is still to come
+    _finish(settings, design_id, reached=True)
+    assert "retry-after" not in client.get(f"/designs/{design_id}").headers
+    failed_id = client.post("/designs", json=GOAL).json()["id"]
+    with session_scope(settings) as session:
+        session.execute(update(Design).where(Design.id == failed_id).values(status="failed", error="no arm"))
+    assert "retry-after" not in client.get(f"/designs/{failed_id}").headers  # nothing more will come
+
+
 def test_list_is_newest_first_with_keyset_pages_and_filters(client: TestClient, settings: Settings) -> None:
     ids = [client.post("/designs", json=GOAL).json()["id"] for _ in range(5)]
     _finish(settings, ids[1], reached=True)

@@ -89,8 +89,10 @@ def test_cancel_needs_a_key_then_cancels_a_queued_job(client: TestClient, settin
     job_id = client.post("/training-jobs", json=JOB, headers={"X-API-Key": api_key}).json()["id"]
     assert client.post(f"/training-jobs/{job_id}/cancel").status_code == 401
     assert client.post(f"/training-jobs/{job_id}/cancel", headers={"X-API-Key": "nope"}).status_code == 401
+    assert int(client.get(f"/training-jobs/{job_id}").headers["retry-after"]) >= 1  # queued: poll again later
     response = client.post(f"/training-jobs/{job_id}/cancel", headers={"X-API-Key": api_key})
     assert response.status_code == 202 and response.json()["status"] == "cancelled"
+    assert "retry-after" not in client.get(f"/training-jobs/{job_id}").headers  # final
     again = client.post(f"/training-jobs/{job_id}/cancel", headers={"X-API-Key": api_key})
     assert again.status_code == 409 and again.headers["content-type"] == "application/problem+json"
     missing = client.post("/training-jobs/999/cancel", headers={"X-API-Key": api_key})

@@ -43,9 +43,13 @@ def list_designs(session: SessionDep, settings: SettingsDep,
 
 
 @router.get("/{design_id}", response_model=DesignPublic, responses={k: PROBLEM_RESPONSES[k] for k in (404, 422)})
-def read_design(design_id: DesignId, session: SessionDep) -> DesignPublic:
-    """One design; while queued or running, poll again after Retry-After."""
-    return service.design_public(service.get_design(session=session, design_id=design_id))
+def read_design(design_id: DesignId, session: SessionDep, response: Response) -> DesignPublic:
+    """One design; while it is queued or running, or succeeded with its picture still pending, Retry-After
+    says when to poll again (a failed design gets no picture)."""
+    design = service.design_public(service.get_design(session=session, design_id=design_id))
+    if design.status in ("queued", "running") or (design.status == "succeeded" and design.image_status == "pending"):
+        response.headers["Retry-After"] = RETRY_AFTER_S
+    return design
 
 
 @router.get("/{design_id}/urdf", response_class=Response,

@@ -14,6 +14,7 @@ from app.services.designs import MAX_ID
 
 router = APIRouter(prefix="/training-jobs", tags=["training"])
 
+RETRY_AFTER_S = "5"
 JobId = Annotated[int, Path(ge=1, le=MAX_ID, description="A training job id")]
 
 
@@ -25,7 +26,7 @@ def create_training_job(job_in: TrainingJobCreate, session: SessionDep, celery_a
     job = service.submit_training_job(session=session, celery_app=celery_app, job_in=job_in,
                                       max_episodes=settings.max_episodes, submitted_by=caller)
     response.headers["Location"] = f"/training-jobs/{job.id}"
-    response.headers["Retry-After"] = "5"
+    response.headers["Retry-After"] = RETRY_AFTER_S
     return service.training_job_public(session=session, job=job)
 
 
@@ -40,9 +41,15 @@ def list_training_jobs(session: SessionDep, limit: Annotated[int, Query(ge=1, le
 
 
 @router.get("/{job_id}", response_model=TrainingJobPublic, responses={k: PROBLEM_RESPONSES[k] for k in (404, 422)})
-def read_training_job(job_id: JobId, session: SessionDep) -> TrainingJobPublic:
-    """Status, progress (episode, total, recent reward, validation success) and metrics history."""
-    return service.training_job_public(session=session, job=service.get_training_job(session=session, job_id=job_id))
+def read_training_job(job_id: JobId, session: SessionDep, response: Response) -> TrainingJobPublic:
+    """Status, progress (episode, total, recent reward, validation success) and metrics history.
+
+    While the job is queued or running, Retry-After says when to poll again.
+    """
+    job = service.training_job_public(session=session, job=service.get_training_job(session=session, job_id=job_id))
+    if job.status in ("queued", "running"):
+        response.headers["Retry-After"] = RETRY_AFTER_S
+    return job
 
 
 @router.post("/{job_id}/cancel", status_code=202, response_model=TrainingJobPublic,
