@@ -174,6 +174,20 @@ def test_polling_a_design_says_when_to_poll_again_until_it_and_its_picture_are_d
     assert "retry-after" not in client.get(f"/designs/{failed_id}").headers  # nothing more will come
 
 
+def test_head_answers_as_get_without_the_body(client: TestClient, settings: Settings) -> None:
+    design_id = client.post("/designs", json=GOAL).json()["id"]
+    _finish(settings, design_id, reached=True)
+    for path, content_type in ((f"/designs/{design_id}", "application/json"),
+                               (f"/designs/{design_id}/image.png", "image/png"), ("/designs", "application/json"),
+                               ("/healthz", "application/json")):
+        get, head = client.get(path), client.head(path)
+        assert head.status_code == get.status_code == 200, path
+        assert head.headers["content-type"].startswith(content_type) and head.content == b""
+        assert head.headers["content-length"] == get.headers["content-length"] == str(len(get.content))
+    missing = client.head("/designs/999")
+    assert missing.status_code == 404 and missing.content == b""
+
+
 def test_list_is_newest_first_with_keyset_pages_and_filters(client: TestClient, settings: Settings) -> None:
     ids = [client.post("/designs", json=GOAL).json()["id"] for _ in range(5)]
     _finish(settings, ids[1], reached=True)
