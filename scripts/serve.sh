@@ -30,8 +30,12 @@ WORKER_NICE="${RENDER_NICE:-10}" setsid "$PY" -m celery -A worker.celery_app wor
   --concurrency "${RENDER_CONCURRENCY:-1}" \
   --loglevel "${LOG_LEVEL:-INFO}" -n "renders@%h" &
 renders=$!
-trap 'kill -TERM "$designs" "$renders" 2>/dev/null; wait "$designs" "$renders" 2>/dev/null' EXIT
-trap 'exit 0' INT TERM
 echo "armforge: http://${HOST:-127.0.0.1}:${PORT:-8000}/ (API docs at /docs); API key in $DATA_DIR/api-key"
 "$PY" -m uvicorn --factory app.main:create_app --host "${HOST:-127.0.0.1}" --port "${PORT:-8000}" \
-  --log-level "$(echo "${LOG_LEVEL:-INFO}" | tr '[:upper:]' '[:lower:]')"
+  --log-level "$(echo "${LOG_LEVEL:-INFO}" | tr '[:upper:]' '[:lower:]')" &
+api=$!
+# uvicorn runs in the background and the script waits for it, so a TERM sent to this script alone
+# (kill PID) is handled at once rather than after uvicorn exits, and stops all three processes.
+trap 'kill -TERM "$api" "$designs" "$renders" 2>/dev/null; wait "$api" "$designs" "$renders" 2>/dev/null' EXIT
+trap 'exit 0' INT TERM
+wait "$api"
