@@ -99,7 +99,7 @@ def session_factory(settings: Settings, *, readonly: bool = False) -> sessionmak
     """Sessions on the settings' engine; `readonly` ones never take SQLite's write lock.
 
     Kept per database and mode: each sessionmaker defines a Session subclass with its own event
-    dispatch, which cost ~0.2 ms of CPU per request when made anew (docs/BENCHMARKS.md).
+    dispatch, which cost ~0.3 ms of CPU per request when made anew (docs/BENCHMARKS.md).
     """
     key = (settings.sqlalchemy_url, readonly)
     maker = _makers.get(key)
