@@ -30,6 +30,7 @@ import numpy as np
 
 from armforge.arrangement import Arrangement
 from armforge.errors import GoalError
+from armforge.kinematics import end_effector_position, max_reach_m
 from armforge.types import Floats
 from armforge.urdf import END_EFFECTOR_LINK, to_urdf
 
@@ -102,8 +103,6 @@ def beyond_reach(arrangement: Arrangement, goal: np.ndarray, tolerance_m: float 
 
     The reported pose is the zero pose and its real distance to the goal, so the answer stays honest.
     """
-    from armforge.kinematics import end_effector_position, max_reach_m
-
     if float(np.linalg.norm(goal)) <= max_reach_m(arrangement) + tolerance_m:
         return None
     tip = end_effector_position(arrangement)
