@@ -138,7 +138,6 @@ def main() -> int:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     scratch = Path(tempfile.mkdtemp(prefix=f"armforge-bench-{args.backend}-"))
-    os.chmod(scratch, 0o755)  # the PostgreSQL cluster's owner must reach its directory
     data_dir = scratch / "var"
     data_dir.mkdir()
     env = {**os.environ, "DATA_DIR": str(data_dir)}

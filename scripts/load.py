@@ -175,7 +175,6 @@ def main() -> int:
         parser.error("--designs must be in 1..5000 and --concurrency in 1..200")
     report = Report(args.backend, args.designs, args.concurrency)
     scratch = Path(tempfile.mkdtemp(prefix=f"armforge-load-{args.backend}-"))
-    os.chmod(scratch, 0o755)
     data_dir = scratch / "var"
     data_dir.mkdir()
     env = {**os.environ, "DATA_DIR": str(data_dir), "LOG_LEVEL": "WARNING"}

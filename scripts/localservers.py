@@ -1,5 +1,5 @@
 """Throwaway Redis and PostgreSQL 15 servers on 127.0.0.1, from the Debian packages that
-scripts/system-deps.sh installs: the test fixtures (tests/conftest.py) and scripts/load.py start them here."""
+scripts/system-deps.sh installs: the test fixtures (tests/conftest.py) and scripts/stack.py start them here."""
 
 from __future__ import annotations
 
