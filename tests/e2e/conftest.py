@@ -8,7 +8,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import time
 import urllib.request
@@ -17,6 +16,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
+from scripts.localservers import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = "/usr/bin/chromium"
@@ -38,12 +39,6 @@ def server_trouble() -> str:
     return ("; server log: " + " | ".join(lines[-3:])) if lines else ""
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def _ready(base: str) -> dict[str, Any] | None:
     try:
         with urllib.request.urlopen(f"{base}/readyz", timeout=2) as response:
@@ -58,7 +53,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     if not Path(CHROMIUM).exists():
         pytest.fail(f"{CHROMIUM} is missing: install Debian's chromium package")
     data = tmp_path_factory.mktemp("armforge-e2e")
-    port = _free_port()
+    port = free_port()
     env = dict(os.environ, DATA_DIR=str(data), PORT=str(port), HOST="127.0.0.1", API_KEY=API_KEY,
                WORKER_CONCURRENCY="1", LOG_LEVEL="WARNING", PY=str(ROOT / ".venv" / "bin" / "python"))
     SERVER_LOG[:] = [data / "serve.log"]

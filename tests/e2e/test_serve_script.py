@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.conftest import API_KEY, ROOT, START_TIMEOUT_S, _free_port, _ready
+from scripts.localservers import free_port
+from tests.e2e.conftest import API_KEY, ROOT, START_TIMEOUT_S, _ready
 
 
 def descendants(pid: int) -> set[int]:
@@ -29,7 +30,7 @@ def alive(pid: int) -> bool:
 
 
 def test_term_to_the_script_stops_the_api_and_both_workers(tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_port()
     env = dict(os.environ, DATA_DIR=str(tmp_path / "var"), PORT=str(port), HOST="127.0.0.1", API_KEY=API_KEY,
                WORKER_CONCURRENCY="1", LOG_LEVEL="WARNING", PY=str(ROOT / ".venv" / "bin" / "python"))
     log = (tmp_path / "serve.log").open("w")
