@@ -355,25 +355,11 @@ class ReachChecker:
                     if reaching is None:
                         reaching = (start_q, start_pos, start_err, verdict)
         chosen = found or reaching
-        feasibility = None
         if chosen is not None:
-            best_q, best_pos, best_err, feasibility = chosen
-            if found is None:  # the quick verdict stopped at the first failure: report the whole of it
-                feasibility = self._judge(body, arrangement, best_q, ratings, task, obstacles=obstacles)
+            best_q, best_pos, best_err, _ = chosen
         _, rotation = self._set_and_measure_frame(body, best_q)
-        return ReachResult(
-            reached=found is not None,
-            position_error_m=best_err,
-            joint_angles={name: float(v) for name, v in zip(body.joint_names, best_q, strict=True)},
-            end_effector_m=(float(best_pos[0]), float(best_pos[1]), float(best_pos[2])),
-            ik_calls=calls,
-            restarts=restarts_used,
-            tolerance_m=tolerance_m,
-            position_reached=chosen is not None,
-            feasibility=feasibility,
-            tool_axis=_axis(rotation),
-            orientation=quaternion_from_rotation(rotation),
-        )
+        return self._result(body, arrangement, task, ratings, obstacles, best_q, best_pos, rotation, best_err,
+                            None if chosen is None else chosen[3], found is not None, calls, restarts_used)
 
     def _check_oriented(self, arrangement: Arrangement, task: Task, rng: np.random.Generator,
                         urdf: str | None) -> ReachResult:
@@ -453,22 +439,31 @@ class ReachChecker:
                 if found is not None:
                     break
         chosen = found or reaching
-        feasibility = None
-        q, pos, rot, err, _ = chosen or best
-        if chosen is not None:
-            feasibility = chosen[4]
-            if found is None:  # the quick verdict stopped at the first failure: report the whole of it
-                feasibility = self._judge(body, arrangement, q, ratings, task, obstacles=obstacles)
+        q, pos, rot, err, verdict = chosen or best
+        return self._result(body, arrangement, task, ratings, obstacles, q, pos, rot, err, verdict,
+                            found is not None, calls, restarts_used)
+
+    def _result(self, body: _Body, arrangement: Arrangement, task: Task, ratings: np.ndarray,
+                obstacles: list[ObstacleBody], q: np.ndarray, pos: np.ndarray, rot: np.ndarray, err: float,
+                verdict: Feasibility | None, feasible: bool, calls: int, restarts: int) -> ReachResult:
+        """The one ReachResult of a check, for both kinds of goal: the reported pose (joint angles `q`, tool
+        position `pos` and rotation `rot` by PyBullet's FK, position error `err` m) and `verdict`, its
+        quick feasibility verdict (None when no pose reached). `feasible`: that pose is the feasible one
+        found; when it is not, the quick verdict stopped at the first failure, so the whole is judged."""
+        goal = task.goal
+        feasibility = verdict
+        if verdict is not None and not feasible:
+            feasibility = self._judge(body, arrangement, q, ratings, task, obstacles=obstacles)
         _, axis_error, orientation_error = pose_errors(goal, pos, rot)
         return ReachResult(
-            reached=found is not None,
+            reached=feasible,
             position_error_m=err,
             joint_angles={name: float(v) for name, v in zip(body.joint_names, q, strict=True)},
             end_effector_m=(float(pos[0]), float(pos[1]), float(pos[2])),
             ik_calls=calls,
-            restarts=restarts_used,
-            tolerance_m=tolerance_m,
-            position_reached=chosen is not None,
+            restarts=restarts,
+            tolerance_m=task.tolerance_m,
+            position_reached=verdict is not None,
             feasibility=feasibility,
             axis_error_deg=axis_error,
             orientation_error_deg=orientation_error,
