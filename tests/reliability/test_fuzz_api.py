@@ -26,8 +26,11 @@ from hypothesis.errors import Unsatisfiable
 from schemathesis import GenerationMode
 from schemathesis.checks import ignored_auth, not_a_server_error
 from schemathesis.core.failures import FailureGroup
+from sqlalchemy import delete, insert, select
 
-from app.core.db import dispose_engines
+from app.core.config import Settings
+from app.core.db import dispose_engines, session_scope
+from app.models import Base
 from app.services.designs import MAX_ID, encode_cursor
 from armforge.errors import TaskError
 from armforge.rl.configs import CONFIGS, RELATED_FIELDS, HyperparameterError, make_config
@@ -216,11 +219,43 @@ def test_open_operations_conform_under_their_rate_limit_and_backlog_cap(limited_
     assert 429 in statuses and 503 in statuses and 202 in statuses, sorted(set(statuses))
 
 
-def run_state_machine(api_schema: schemathesis.BaseSchema, api_key: str, scenarios: int) -> list[tuple[str, int]]:
-    """Run Schemathesis's link-following state machine; returns (operation, status) for every call."""
+class DatabaseSnapshot:
+    """Every row of every table at one moment, put back on `restore` (the same ids, so SQLite hands out
+    the same new ids again)."""
+
+    def __init__(self, app_settings: Settings) -> None:
+        self.settings = app_settings
+        with session_scope(app_settings) as session:
+            self.rows = {table.name: [dict(row._mapping) for row in session.execute(select(table))]
+                         for table in Base.metadata.sorted_tables}
+
+    def restore(self) -> None:
+        with session_scope(self.settings) as session:
+            for table in reversed(Base.metadata.sorted_tables):  # children before the rows they refer to
+                session.execute(delete(table))
+            for table in Base.metadata.sorted_tables:
+                if self.rows[table.name]:
+                    session.execute(insert(table), self.rows[table.name])
+
+
+def run_state_machine(api_schema: schemathesis.BaseSchema, app: SeededApp, scenarios: int) -> list[tuple[str, int]]:
+    """Run Schemathesis's link-following state machine; returns (operation, status) for every call.
+
+    Each scenario starts from the database as it was when the run began. Hypothesis replays and extends
+    earlier scenarios' choices and requires the same choices to draw the same way; the machine's draws
+    depend on the answers (a 202 adds to the bundle its links draw from), and an answer depended on what
+    earlier scenarios had left behind: a random job id cancelled once is 409 the next time, so a replayed
+    scenario drew from a smaller bundle and Hypothesis raised FlakyStrategyDefinition ("Inconsistent data
+    generation"; every time with 200 scenarios of the training slice before the snapshot was restored).
+    """
     calls: list[tuple[str, int]] = []
+    snapshot = DatabaseSnapshot(app.settings)
+    api_key = app.api_key
 
     class Machine(api_schema.as_state_machine()):  # type: ignore[misc]
+        def setup(self) -> None:
+            snapshot.restore()
+
         def before_call(self, case: schemathesis.Case) -> None:
             if case.meta is None or case.meta.generation.mode.is_positive:
                 digest = int(hashlib.sha256(repr(case.body).encode()).hexdigest(), 16)
@@ -245,13 +280,13 @@ def run_state_machine(api_schema: schemathesis.BaseSchema, api_key: str, scenari
 @pytest.mark.slow
 def test_submit_then_poll_links_conform(api_schema: schemathesis.BaseSchema, seeded_app: SeededApp) -> None:
     assert api_schema.statistic.transitions.total >= 7, "the submit -> poll links are not in the OpenAPI schema"
-    calls = run_state_machine(api_schema, seeded_app.api_key, scenarios=60)
+    calls = run_state_machine(api_schema, seeded_app, scenarios=60)
     # The links were followed: a design submitted, then read back by its new id.
     assert ("POST /designs", 202) in calls and ("GET /designs/{design_id}", 200) in calls, sorted(set(calls))
     # Schemathesis starts from POST /training-jobs only when no likelier root exists (it takes
     # policy_name for a reference to a resource nothing produces), so that slice runs on its own.
     slice_ = api_schema.include(path_regex="^/training-jobs").exclude(method="GET", path="/training-jobs")
-    training = run_state_machine(slice_, seeded_app.api_key, scenarios=30)
+    training = run_state_machine(slice_, seeded_app, scenarios=30)
     for step in (("POST /training-jobs", 202), ("GET /training-jobs/{job_id}", 200),
                  ("POST /training-jobs/{job_id}/cancel", 202)):
         assert step in training, sorted(set(training))
