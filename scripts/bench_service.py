@@ -44,7 +44,7 @@ import httpx
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from scripts.stack import postgres_server, redis_server, service  # noqa: E402 (needs ROOT on the path)
+from scripts.stack import postgres_server, process_stats, redis_server, service  # noqa: E402 (needs ROOT on the path)
 
 POLL_S = 0.005
 LOAD_POLL_S = 0.2
@@ -167,8 +167,9 @@ def mix(goal_list: list[list[float]], tasks: list[dict[str, Any]], share: float,
     return items
 
 
-def one(client: httpx.Client, item: list[float] | dict[str, Any]) -> dict[str, float | bool]:
-    """Seconds from POST to succeeded and to image ready, for one design (a goal or a task)."""
+def one(client: httpx.Client, item: list[float] | dict[str, Any], timeout_s: float = 60) -> dict[str, float | bool]:
+    """Seconds from POST to succeeded and to image ready, for one design (a goal or a task); a design
+    unfinished (or its picture still pending) after `timeout_s` is an error."""
     start = time.perf_counter()
     response = client.post("/designs", json=request_body(item))
     response.raise_for_status()
@@ -182,7 +183,7 @@ def one(client: httpx.Client, item: list[float] | dict[str, Any]) -> dict[str, f
         if done_s is not None and body["image_status"] != "pending":
             return {"done_s": done_s, "image_s": now, "ok": body["status"] == "succeeded",
                     "reached": bool(body.get("reached")), "image_ok": body["image_status"] == "ready"}
-        if now > 60:
+        if now > timeout_s:
             raise RuntimeError(f"design {location} stuck: {body}")
         time.sleep(POLL_S)
 
@@ -194,17 +195,8 @@ def group_cpu_s(pgid: int) -> float:
     each PostgreSQL backend does (the postmaster's children call setsid).
     """
     ticks = os.sysconf("SC_CLK_TCK")
-    total = 0.0
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:  # the process ended meanwhile
-            continue
-        if pgid in (int(fields[1]), int(fields[2])):  # after the state: the parent's pid, the process group
-            total += (int(fields[11]) + int(fields[12])) / ticks
-    return total
+    return sum((int(fields[11]) + int(fields[12])) / ticks for _, fields in process_stats()
+               if pgid in (int(fields[1]), int(fields[2])))  # the parent's pid, the process group
 
 
 def throughput(base: str, goal_list: list[list[float] | dict[str, Any]], concurrency: int,
@@ -301,8 +293,8 @@ def main() -> int:
             return 0
         running = stack.enter_context(service(env, data_dir, ready_timeout_s=120))
         with httpx.Client(base_url=running.base, timeout=30, headers={"X-API-Key": key}) as client:
-            for goal in goals(10, args.seed + 1):  # warm both pool children
-                one(client, goal)
+            for goal in goals(10, args.seed + 1):  # warm both pool children (and the renders worker, whose
+                one(client, goal, timeout_s=600)  # first picture waits for its start on a busy machine)
             samples = [one(client, g) for g in goals(args.latency_samples, args.seed)]
             tasks = pick_place_tasks(max(args.task_samples, 10 if args.task_share > 0 else 0))
             for task in tasks[:2]:  # the task paths warm

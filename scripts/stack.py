@@ -77,9 +77,9 @@ def postgres_server(base: Path) -> Iterator[Server]:
         cluster.stop()
 
 
-def group_pids(pgid: int) -> set[int]:
-    """The live processes of one process group (a Celery worker and its pool children)."""
-    pids = set()
+def process_stats() -> Iterator[tuple[int, list[str]]]:
+    """Each live process's pid and the fields of its /proc/PID/stat after the command name: [0] the
+    state, [1] the parent's pid, [2] the process group, ... [11] and [12] user and system CPU in ticks."""
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
@@ -87,9 +87,12 @@ def group_pids(pgid: int) -> set[int]:
             fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
         except OSError:  # the process ended meanwhile
             continue
-        if int(fields[2]) == pgid:  # after the state: the parent's pid, then the process group
-            pids.add(int(entry.name))
-    return pids
+        yield int(entry.name), fields
+
+
+def group_pids(pgid: int) -> set[int]:
+    """The live processes of one process group (a Celery worker and its pool children)."""
+    return {pid for pid, fields in process_stats() if int(fields[2]) == pgid}
 
 
 @dataclass

@@ -39,6 +39,18 @@ def server_trouble() -> str:
     return ("; server log: " + " | ".join(lines[-3:])) if lines else ""
 
 
+def wait_done(page: Any, design_id: int, *, timeout_s: float) -> dict[str, Any]:
+    """Poll a design (through the page's request context) until it is final and its picture is no longer
+    pending; fails naming the design, the wait and the worker's fatal log lines after `timeout_s`."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        design: dict[str, Any] = page.request.get(f"/designs/{design_id}").json()
+        if design["status"] in ("succeeded", "failed") and design["image_status"] != "pending":
+            return design
+        time.sleep(0.3)
+    raise AssertionError(f"design {design_id} did not finish in {timeout_s:.0f} s{server_trouble()}")
+
+
 def _ready(base: str) -> dict[str, Any] | None:
     try:
         with urllib.request.urlopen(f"{base}/readyz", timeout=2) as response:

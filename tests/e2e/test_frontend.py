@@ -2,25 +2,15 @@
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import pytest
 
-from tests.e2e.conftest import API_KEY, server_trouble
+from tests.e2e.conftest import API_KEY, wait_done
 
 pytestmark = pytest.mark.e2e
 DESIGN_TIMEOUT_MS = 90_000
-
-
-def _wait_done(page: Any, design_id: int) -> dict[str, Any]:
-    deadline = time.monotonic() + DESIGN_TIMEOUT_MS / 1000
-    while time.monotonic() < deadline:
-        design: dict[str, Any] = page.request.get(f"/designs/{design_id}").json()
-        if design["status"] in ("succeeded", "failed") and design["image_status"] != "pending":
-            return design
-        time.sleep(0.3)
-    raise AssertionError(f"design {design_id} did not finish in {DESIGN_TIMEOUT_MS / 1000:.0f} s{server_trouble()}")
+DESIGN_TIMEOUT_S = DESIGN_TIMEOUT_MS / 1000
 
 
 def goal_input(goal: int, axis: int) -> str:
@@ -38,7 +28,7 @@ def _design(page: Any, x: str, y: str, z: str) -> None:
 def test_submit_a_design_and_see_its_image(page: Any) -> None:
     _design(page, "0.3", "0.2", "0.2")
     page.wait_for_url("**/#/designs/*")
-    _wait_done(page, int(page.url.rsplit("/", 1)[1]))
+    wait_done(page, int(page.url.rsplit("/", 1)[1]), timeout_s=DESIGN_TIMEOUT_S)
     page.wait_for_function("() => { const i = document.querySelector('#design-image');"
                            " return i && i.complete && i.naturalWidth > 0; }", timeout=DESIGN_TIMEOUT_MS)
     size = page.evaluate("() => [document.querySelector('#design-image').naturalWidth,"
@@ -87,7 +77,7 @@ def test_browse_the_gallery_newest_first_filter_and_open(page: Any) -> None:
         assert response.status == 202
         ids.append(response.json()["id"])
     for design_id in ids:  # wait for both to finish (the far one is a design that does not reach)
-        _wait_done(page, design_id)
+        wait_done(page, design_id, timeout_s=DESIGN_TIMEOUT_S)
     page.goto("/#/gallery")
     page.wait_for_selector(f".tile[data-design='{ids[-1]}']")
     shown = [int(x) for x in page.eval_on_selector_all(".tile", "tiles => tiles.map(t => t.dataset.design)")]

@@ -6,16 +6,16 @@ payload refused in the page. Screenshots land in test-artifacts/e2e/ (git-ignore
 from __future__ import annotations
 
 import json
-import time
 from typing import Any
 
 import hebi
 import pytest
 
-from tests.e2e.conftest import SHOTS, server_trouble
+from tests.e2e.conftest import SHOTS, wait_done
 
 pytestmark = pytest.mark.e2e
 DESIGN_TIMEOUT_MS = 120_000
+DESIGN_TIMEOUT_S = DESIGN_TIMEOUT_MS / 1000
 TAB_LIMIT = 80
 
 
@@ -26,16 +26,6 @@ def field(name: str) -> str:
 def shot(page: Any, name: str) -> None:
     SHOTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True)
-
-
-def wait_done(page: Any, design_id: int) -> dict[str, Any]:
-    deadline = time.monotonic() + DESIGN_TIMEOUT_MS / 1000
-    while time.monotonic() < deadline:
-        design: dict[str, Any] = page.request.get(f"/designs/{design_id}").json()
-        if design["status"] in ("succeeded", "failed") and design["image_status"] != "pending":
-            return design
-        time.sleep(0.3)
-    raise AssertionError(f"design {design_id} did not finish{server_trouble()}")
 
 
 def designs_count(page: Any) -> int:
@@ -50,7 +40,7 @@ def open_editor(page: Any) -> None:
 def check_design_page(page: Any, design_id: int) -> dict[str, Any]:
     """The design page of a finished two-goal task: the picture, a result per goal, a torque bar per
     joint (red past its rating), the bill of materials, and downloads that work."""
-    design = wait_done(page, design_id)
+    design = wait_done(page, design_id, timeout_s=DESIGN_TIMEOUT_S)
     assert design["status"] == "succeeded", design
     page.wait_for_function("() => { const i = document.querySelector('#design-image');"
                            " return i && i.complete && i.naturalWidth === 800; }", timeout=DESIGN_TIMEOUT_MS)
