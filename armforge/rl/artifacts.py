@@ -66,7 +66,10 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
 
 def _to_storable(value: Any) -> Any:
     if isinstance(value, np.ndarray):
-        return {"__ndarray__": torch.from_numpy(np.ascontiguousarray(value).copy())}
+        # save_checkpoint writes the tensor before returning, so a contiguous, writeable array is shared,
+        # not copied (a replay buffer is tens of MB: its copies were half the cost of a checkpoint)
+        shared = value.flags.c_contiguous and value.flags.writeable
+        return {"__ndarray__": torch.from_numpy(value if shared else np.ascontiguousarray(value).copy())}
     if isinstance(value, Mapping):
         return {k: _to_storable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):

@@ -57,6 +57,7 @@ from armforge.rl.sac import (
     Inputs,
     SACLearner,
     VariableEncoder,
+    adam,
     check_resumable,
     load_optimizer_state,
     mlp,
@@ -210,7 +211,7 @@ class _Learner:
         self.q_target, _ = new_networks(cfg, layout, seed)
         self.q_target.load_state_dict(self.q_net.state_dict())
         self.q_target.requires_grad_(False)
-        self.q_opt = torch.optim.Adam(self.q_net.parameters(), lr=cfg.dqn_lr)
+        self.q_opt = adam(self.q_net.parameters(), lr=cfg.dqn_lr)
         n = layout.n_modules
         self.buffer = ReplayBuffer(cfg.buffer_size, {
             "state": ((layout.state_dim,), np.float32), "goal": ((3,), np.float32), "action": ((), np.int64),

@@ -119,6 +119,10 @@ class FlatAdam:
                 offset += n
         self.exp_avg = torch.zeros(total)
         self.exp_avg_sq = torch.zeros(total)
+        self._grad = torch.zeros(total)
+        self._denom = torch.zeros(total)
+        """Work tensors the size of the parameters, written in place every step: a fresh tensor of this size
+        is a fresh allocation (page faults, measured ~4x the cost of its sqrt), the same arithmetic either way."""
         self.steps = 0
 
     def zero_grad(self) -> None:
@@ -129,7 +133,7 @@ class FlatAdam:
         """One Adam step on the current gradients (missing ones count as 0), clipped to `max_grad_norm`."""
         with torch.no_grad():
             grad = torch.cat([p.grad.reshape(-1) if p.grad is not None else torch.zeros(p.numel())
-                              for p in self.params])
+                              for p in self.params], out=self._grad)
             if max_grad_norm is not None:
                 grad.mul_((max_grad_norm / (grad.norm() + 1e-6)).clamp(max=1.0))
             beta1, beta2 = self.betas
@@ -137,8 +141,8 @@ class FlatAdam:
             self.exp_avg.lerp_(grad, 1.0 - beta1)
             self.exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1.0 - beta2)
             step_size = self.lr / (1.0 - beta1 ** self.steps)
-            denom = (self.exp_avg_sq.sqrt() / math.sqrt(1.0 - beta2 ** self.steps)).add_(self.eps)
-            self.flat.addcdiv_(self.exp_avg, denom, value=-step_size)
+            denom = torch.sqrt(self.exp_avg_sq, out=self._denom).div_(math.sqrt(1.0 - beta2 ** self.steps))
+            self.flat.addcdiv_(self.exp_avg, denom.add_(self.eps), value=-step_size)
 
     def state_dict(self) -> dict[str, Any]:
         return {"exp_avg": self.exp_avg.clone(), "exp_avg_sq": self.exp_avg_sq.clone(), "steps": self.steps}

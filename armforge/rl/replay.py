@@ -55,16 +55,19 @@ class ReplayBuffer:
         return {name: array[index] for name, array in self.data.items()}
 
     def state(self) -> dict[str, Any]:
-        """Everything a checkpoint needs to restore this buffer exactly (the rng is saved by its owner)."""
+        """Everything a checkpoint needs to restore this buffer exactly (the rng is saved by its owner).
+
+        The arrays are views of the buffer, valid until the next `add` (a checkpoint writes them at once).
+        """
         return {"position": self.position, "size": self.size,
-                "data": {name: array[: self.size].copy() for name, array in self.data.items()}}
+                "data": {name: array[: self.size] for name, array in self.data.items()}}
 
     def load_state(self, state: Mapping[str, Any]) -> None:
         self.position = int(state["position"])
         self.size = int(state["size"])
         for name, array in self.data.items():
-            array[:] = 0
-            array[: self.size] = state["data"][name]
+            array[: self.size] = state["data"][name]  # before the zeros: the state may view this buffer
+            array[self.size:] = 0
 
 
 @dataclass(frozen=True)

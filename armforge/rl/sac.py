@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -153,6 +153,13 @@ def polyak_update(target: nn.Module, online: nn.Module, tau: float) -> None:
             t.mul_(1.0 - tau).add_(o, alpha=tau)
 
 
+def adam(parameters: Iterable[torch.Tensor], *, lr: float) -> torch.optim.Adam:
+    """torch's Adam over `parameters`, stepping all of them in each tensor operation (foreach): the same
+    arithmetic per element as its default loop over parameters, without a dozen Python-level operations per
+    parameter (which, not the arithmetic, is what a step of these small networks costs)."""
+    return torch.optim.Adam(parameters, lr=lr, foreach=True)
+
+
 @contextlib.contextmanager
 def single_thread() -> Iterator[None]:
     """Run a block with one torch thread: on a small shared CPU, tiny networks run ~6x faster (measured)."""
@@ -204,9 +211,9 @@ class SACLearner:
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.initial_alpha), requires_grad=True)
         self.target_entropy = cfg.target_entropy_per_dim * action_dim
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
+        self.actor_opt = adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.critic_opt = adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.alpha_opt = adam([self.log_alpha], lr=cfg.alpha_lr)
 
     @property
     def alpha(self) -> float:
