@@ -182,12 +182,38 @@ def check_fields(config: Any) -> None:
         object.__setattr__(config, name, value)  # frozen: the normalised value (1 -> 1.0, list -> tuple)
 
 
+# --- the task mix (shared by the conditioned learners) ---------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TaskMixConfig:
+    """What a conditioned learner trains on and how many episodes it steps together: the fields DQNConfig
+    and HybridConfig share (declared once here; a request names them flat, like every other field)."""
+
+    envs: Annotated[int, ENVS] = 8
+    """Episodes stepped together: one batched forward pass chooses all their actions."""
+    sample_weights: bool = True
+    """Draw each episode's weights (armforge.rl.tasks.WeightMix); false: every episode has the run's weights."""
+    multi_goal_share: Annotated[float, SHARE] = 0.3
+    """Share of training tasks with 2 to max_train_goals goals (the others have one)."""
+    max_train_goals: Annotated[int, TRAIN_GOALS] = 3
+    """Most goals in a training task."""
+    axis_share: Annotated[float, SHARE] = 0.3
+    """Share of training tasks whose goals ask for a tool axis (mostly pointing down)."""
+    payload_share: Annotated[float, SHARE] = 0.25
+    """Share of training tasks with a payload at the tool point."""
+    max_payload_kg: Annotated[float, TRAIN_PAYLOAD] = 0.5
+    """Largest training payload (kg; drawn uniformly up to it)."""
+    goal_width: Annotated[int, GOAL_WIDTH] = 32
+    """Width of the set encoder over a task's goals (armforge.rl.networks)."""
+
+
 # --- DQN ---------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
-class DQNConfig:
-    """DQN hyperparameters (defaults follow the paper and its reference snapshot)."""
+class _DQNFields:
+    """The DQN's own hyperparameters (defaults follow the paper and its reference snapshot)."""
 
     hidden: Annotated[tuple[int, ...], layers(1, 4096)] = (128, 128)
     """Widths of the fully connected ReLU layers."""
@@ -233,24 +259,14 @@ class DQNConfig:
     """IK + reset rounds per start during training."""
     goal_m: Annotated[tuple[float, ...], Bounds(-GOAL_BOUND_M, GOAL_BOUND_M, lengths=(0, 3))] = ()
     """A fixed training goal (x, y, z) in m (every task that one position); empty: the task mix below."""
-    envs: Annotated[int, ENVS] = 8
-    """Episodes stepped together: one batched forward pass chooses all their actions."""
-    sample_weights: bool = True
-    """Draw each episode's weights (armforge.rl.tasks.WeightMix); false: every episode has the run's weights."""
-    multi_goal_share: Annotated[float, SHARE] = 0.3
-    """Share of training tasks with 2 to max_train_goals goals (the others have one)."""
-    max_train_goals: Annotated[int, TRAIN_GOALS] = 3
-    """Most goals in a training task."""
-    axis_share: Annotated[float, SHARE] = 0.3
-    """Share of training tasks whose goals ask for a tool axis (mostly pointing down)."""
-    payload_share: Annotated[float, SHARE] = 0.25
-    """Share of training tasks with a payload at the tool point."""
-    max_payload_kg: Annotated[float, TRAIN_PAYLOAD] = 0.5
-    """Largest training payload (kg; drawn uniformly up to it)."""
-    goal_width: Annotated[int, GOAL_WIDTH] = 32
-    """Width of the set encoder over a task's goals (armforge.rl.networks)."""
     hindsight_weights: Annotated[int, between(0, 8)] = 0
     """Extra copies of every stored transition under other weights drawn from the mix (rewards recomputed)."""
+
+
+@dataclass(frozen=True)
+class DQNConfig(TaskMixConfig, _DQNFields):
+    """DQN hyperparameters: its own (_DQNFields), then the task mix (TaskMixConfig), in that order (a dataclass
+    lists the fields of its last base first)."""
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -323,8 +339,8 @@ class SACConfig:
 
 
 @dataclass(frozen=True)
-class HybridConfig:
-    """Hyperparameters of the joint DQN + SAC designer."""
+class _HybridFields:
+    """The hybrid's own hyperparameters."""
 
     hidden: Annotated[tuple[int, ...], SAC_HIDDEN] = (128, 128)
     """Widths of the hidden ReLU layers of the DQN, the actor and each critic."""
@@ -384,22 +400,12 @@ class HybridConfig:
     """IK + reset rounds per start during training."""
     stats_window: Annotated[int, at_least(1)] = 100
     """Episodes over which Progress reports mean reward and success rate."""
-    envs: Annotated[int, ENVS] = 8
-    """Episodes stepped together: one batched forward pass chooses all their actions."""
-    sample_weights: bool = True
-    """Draw each episode's weights (armforge.rl.tasks.WeightMix); false: every episode has the run's weights."""
-    multi_goal_share: Annotated[float, SHARE] = 0.3
-    """Share of training tasks with 2 to max_train_goals goals (the others have one)."""
-    max_train_goals: Annotated[int, TRAIN_GOALS] = 3
-    """Most goals in a training task."""
-    axis_share: Annotated[float, SHARE] = 0.3
-    """Share of training tasks whose goals ask for a tool axis (mostly pointing down)."""
-    payload_share: Annotated[float, SHARE] = 0.25
-    """Share of training tasks with a payload at the tool point."""
-    max_payload_kg: Annotated[float, TRAIN_PAYLOAD] = 0.5
-    """Largest training payload (kg; drawn uniformly up to it)."""
-    goal_width: Annotated[int, GOAL_WIDTH] = 32
-    """Width of the set encoder over a task's goals (armforge.rl.networks)."""
+
+
+@dataclass(frozen=True)
+class HybridConfig(TaskMixConfig, _HybridFields):
+    """Hyperparameters of the joint DQN + SAC designer: its own (_HybridFields), then the task mix
+    (TaskMixConfig), in that order."""
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -464,15 +470,23 @@ def config_for(algorithm: str, values: Mapping[str, Any] | None) -> Config:
 
 
 def field_docs(cls: type) -> dict[str, str]:
-    """Field name -> the docstring under it in the class body ({} when the source is not available)."""
-    try:
-        body = ast.parse(inspect.getsource(cls)).body[0]
-    except (OSError, TypeError):
-        return {}
-    assert isinstance(body, ast.ClassDef)
-    return {stmt.target.id: after.value.value.strip() for stmt, after in zip(body.body, body.body[1:], strict=False)
-            if isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name) and isinstance(after, ast.Expr)
-            and isinstance(after.value, ast.Constant) and isinstance(after.value.value, str)}
+    """Field name -> the docstring under it in the body of the class that declares it (the class itself
+    or a base, e.g. TaskMixConfig); {} for a class whose source is not available."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if klass is object:
+            continue
+        try:
+            body = ast.parse(inspect.getsource(klass)).body[0]
+        except (OSError, TypeError):
+            continue
+        assert isinstance(body, ast.ClassDef)
+        docs |= {stmt.target.id: after.value.value.strip()
+                 for stmt, after in zip(body.body, body.body[1:], strict=False)
+                 if isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name)
+                 and isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant)
+                 and isinstance(after.value.value, str)}
+    return docs
 
 
 def _number_schema(integer: bool, bounds: Bounds | None) -> dict[str, Any]:

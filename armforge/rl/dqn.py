@@ -460,7 +460,7 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
     validation: list[dict[str, Any]] | None = None
     if resume:
         state = load_checkpoint(checkpoint_path)
-        if state.get("algorithm") != ALGORITHM or state.get("config") != json.dumps(asdict(config)) \
+        if state.get("algorithm") != ALGORITHM or _saved_config(state) != _config_json(config) \
                 or state.get("catalog_sha256") != cat.sha256 or state.get("seed") != seed:
             raise ConfigError(f"cannot resume: {checkpoint_path} was written by a different run "
                               "(algorithm, catalog, seed or hyperparameters differ)")
@@ -566,6 +566,23 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
                            extra={"max_modules": slots, "tolerance_m": config.tolerance_m, "inputs": INPUTS})
     save_policy(policy_path, {"q_net": learner.q_net.state_dict()}, meta)
     return TrainResult(ALGORITHM, policy_path, checkpoint_path, metrics_path, finished, stopped, summary)
+
+
+def _config_json(config: DQNConfig) -> dict[str, Any]:
+    """A config as its checkpoint stores it, parsed back (tuples as lists)."""
+    return json.loads(json.dumps(asdict(config)))  # type: ignore[no-any-return]
+
+
+def _saved_config(state: dict[str, Any]) -> Any:
+    """A checkpoint's config, parsed (None when it holds no JSON text): compared as a value, because the
+    order of a config's fields (TaskMixConfig's come first since they are shared) is not part of it."""
+    text = state.get("config")
+    if not isinstance(text, str):
+        return None
+    try:
+        return json.loads(text)
+    except ValueError:
+        return None
 
 
 def _saved_episode(episode: Episode) -> dict[str, Any]:

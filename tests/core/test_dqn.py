@@ -127,6 +127,23 @@ def test_resume_refuses_a_different_run(tmp_path: Path) -> None:
         _train(tmp_path / "empty", 10, resume=True)
 
 
+def test_resume_reads_the_config_as_a_value_not_as_text(tmp_path: Path) -> None:
+    """A checkpoint written before the task-mix fields became one group lists them in another order: the
+    same config, so it resumes; a changed value is still refused."""
+    from armforge.rl.artifacts import save_checkpoint
+
+    _train(tmp_path, 5, seed=5)
+    path = tmp_path / "checkpoint.pt"
+    state = load_checkpoint(path)
+    saved = json.loads(state["config"])
+    save_checkpoint(path, {**state, "config": json.dumps(dict(reversed(saved.items())))})
+    assert _train(tmp_path, 8, seed=5, resume=True).episodes == 8
+    state = load_checkpoint(path)
+    save_checkpoint(path, {**state, "config": json.dumps({**json.loads(state["config"]), "envs": 3})})
+    with pytest.raises(ConfigError, match="different run"):
+        _train(tmp_path, 10, seed=5, resume=True)
+
+
 def test_callback_false_stops_cleanly_with_checkpoint(tmp_path: Path) -> None:
     seen: list[Progress] = []
 

@@ -61,8 +61,9 @@ def test_every_algorithm_has_one_config() -> None:
 def test_every_config_field_has_a_docstring_and_defaults_validate(algorithm: str) -> None:
     cls = CONFIGS[algorithm]
     tree = ast.parse(inspect.getsource(configs))
-    body = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls.__name__).body
-    documented = {stmt.target.id for stmt, after in zip(body, body[1:], strict=False)
+    names = {c.__name__ for c in cls.__mro__}  # the class and the groups it shares (TaskMixConfig)
+    bodies = [n.body for n in tree.body if isinstance(n, ast.ClassDef) and n.name in names]
+    documented = {stmt.target.id for body in bodies for stmt, after in zip(body, body[1:], strict=False)
                   if isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name)
                   and isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant)
                   and isinstance(after.value.value, str) and after.value.value.strip()}
@@ -80,6 +81,28 @@ def test_the_hybrid_declares_its_sac_fields_as_sac_does() -> None:
     assert {"hidden", "batch_size", "buffer_size", "tau", "log_std_min", "log_std_max"} <= shared
     assert {name: hybrid[name] for name in shared} == {name: sac[name] for name in shared}
 
+
+TASK_MIX = ["envs", "sample_weights", "multi_goal_share", "max_train_goals", "axis_share", "payload_share",
+            "max_payload_kg", "goal_width"]
+
+
+@pytest.mark.parametrize("cls", [DQNConfig, HybridConfig])
+def test_the_task_mix_fields_are_declared_once_and_named_flat(cls: type[configs.Config]) -> None:
+    """DQNConfig and HybridConfig take the task-mix fields from one group; a request still names each one
+    flat, gets its default, and a bad value is refused naming it (the API's 422 per hyperparameter)."""
+    assert [f.name for f in dataclasses.fields(configs.TaskMixConfig)] == TASK_MIX
+    declaring = [c for c in cls.__mro__ if set(TASK_MIX) & set(c.__dict__.get("__annotations__", {}))]
+    assert declaring == [configs.TaskMixConfig]
+    assert [f.name for f in dataclasses.fields(cls)][-len(TASK_MIX):] == TASK_MIX  # after the algorithm's own
+    assert set(TASK_MIX) <= {f.name for f in dataclasses.fields(cls)}
+    assert set(TASK_MIX) <= set(json_schema(cls)["properties"]) and set(TASK_MIX) <= set(configs.field_docs(cls))
+    cfg = make_config(cls, {"envs": 4, "axis_share": 0, "goal_width": 16})
+    assert (cfg.envs, cfg.axis_share, cfg.goal_width, cfg.max_train_goals) == (4, 0.0, 16, 3)
+    assert isinstance(cfg.axis_share, float)
+    for name, bad in [("multi_goal_share", 1.5), ("envs", 0), ("sample_weights", 1), ("max_train_goals", 9)]:
+        with pytest.raises(HyperparameterError) as caught:
+            make_config(cls, {name: bad})
+        assert caught.value.field == name and str(caught.value).startswith(f"{name} ")
 
 def test_make_config_parses_json_values() -> None:
     cfg = make_config(DQNConfig, {"learning_rate": 1, "hidden": [8, 8], "her": False, "goal_m": [0.3, 0, 0.2],

@@ -32,7 +32,17 @@ from armforge.goal import GOAL_BOUND_M, Goal
 from armforge.objective import DEFAULT_WEIGHTS, Weights
 from armforge.reach import DEFAULT_TOLERANCE_M, ReachCache, ReachChecker
 from armforge.rl.envs.link_design import continuous_link
-from armforge.rl.envs.modular import encode, episode_goal, hindsight_position, relabelled_rewards, terminal_outcome
+from armforge.rl.envs.modular import (
+    append_slot,
+    encode,
+    episode_goal,
+    forbidden,
+    hindsight_position,
+    refused_info,
+    relabelled_rewards,
+    step_reward,
+    terminal_outcome,
+)
 from armforge.task import Task
 
 SLOT_VARIABLES = 3
@@ -128,24 +138,16 @@ class HybridArmEnv(gym.Env[Any, Any]):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         index, values = int(action[0]), action[1]
-        if not 0 <= index < self.n_modules or not self.action_masks()[index]:
-            # A forbidden module ends the episode as a failed design (-1), as in ModularArm-v0.
-            refused = {"step_penalty": 0.0, "terminal": "full", "is_success": False, "invalid_action": True,
-                       "action_mask": np.zeros(self.n_modules, dtype=bool)}
-            return self._observation(), -1.0, True, False, refused
-        module = self.catalog.modules[index]
-        slot = Slot(index, clip_link_values(self.catalog, values)) if module.variables else Slot(index)
-        self.arrangement = Arrangement(self.catalog, (*self.arrangement.slots, slot))
-        penalty = -(self.weights.joints * (1 if module.is_actuator else 0)
-                    + self.weights.mass * module.mass_for(slot.values))
-        reward = penalty
-        info: dict[str, Any] = {"step_penalty": penalty, "terminal": "none", "slot_values": list(slot.values)}
+        if forbidden(index, self.action_masks()):
+            return self._observation(), -1.0, True, False, refused_info(self.n_modules)
+        slot = Slot(index, clip_link_values(self.catalog, values)) if self.catalog.modules[index].variables \
+            else Slot(index)
+        self.arrangement, info = append_slot(self.arrangement, slot, self.weights)
+        info["slot_values"] = list(slot.values)
         terminal, terminated, self._achieved = terminal_outcome(self.arrangement, self.task, self.reach,
                                                                 self.max_modules, info)
-        reward += terminal
         self._achieved_feasible = bool(info.get("achieved_feasible", True))
-        info["action_mask"] = self.action_masks()
-        return self._observation(), float(reward), terminated, False, info
+        return self._observation(), step_reward(info, terminal, self.action_masks()), terminated, False, info
 
     @property
     def achieved_goal_m(self) -> np.ndarray:

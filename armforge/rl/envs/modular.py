@@ -157,21 +157,10 @@ class ModularArmEnv(gym.Env[Any, np.int64]):
 
     def step(self, action: np.int64 | int) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         index = int(action)
-        mask = self.action_masks()
-        if not 0 <= index < self.n_modules or not mask[index]:
-            # A forbidden module ends the episode as a failed design (-1), like a full arm: the
-            # masked agents never choose one, but gymnasium's checker and unmasked agents may.
-            refused = {"step_penalty": 0.0, "terminal": "full", "is_success": False, "invalid_action": True,
-                       "action_mask": np.zeros(self.n_modules, dtype=bool)}
-            return self._observation(), -1.0, True, False, refused
-        module = self.catalog.modules[index]
+        if forbidden(index, self.action_masks()):
+            return self._observation(), -1.0, True, False, refused_info(self.n_modules)
         self.indices.append(index)
-        self.arrangement = Arrangement(self.catalog, (*self.arrangement.slots, Slot(index)))
-        penalty = -(self.weights.joints * (1 if module.is_actuator else 0)
-                    + self.weights.mass * module.mass_for()) / self.scale
-        reward = penalty
-        info: dict[str, Any] = {"step_penalty": penalty, "terminal": "none",
-                                "joints": 1 if module.is_actuator else 0, "mass_kg": module.mass_for()}
+        self.arrangement, info = append_slot(self.arrangement, Slot(index), self.weights, self.scale)
         if self.conditioned:
             terminal, terminated = conditioned_outcome(self.arrangement, self.task, self.screened,
                                                        self.max_modules, info)
@@ -180,9 +169,7 @@ class ModularArmEnv(gym.Env[Any, np.int64]):
             terminal, terminated, self._achieved = terminal_outcome(self.arrangement, self.task, self.reach,
                                                                     self.max_modules, info)
             self._achieved_feasible = bool(info.get("achieved_feasible", True))
-        reward += terminal
-        info["action_mask"] = self.action_masks()
-        return self._observation(), float(reward), terminated, False, info
+        return self._observation(), step_reward(info, terminal, self.action_masks()), terminated, False, info
 
     @property
     def achieved_goal_m(self) -> np.ndarray:
@@ -223,6 +210,41 @@ class ModularArmEnv(gym.Env[Any, np.int64]):
             return {"observation": onehot, "achieved_goal": self._achieved.astype(np.float32),
                     "desired_goal": goal}
         return np.concatenate([onehot, goal])
+
+
+# --- the step both design environments take (ModularArm-v0 here, HybridArm-v0 in hybrid.py) ------------
+
+
+def forbidden(index: int, mask: np.ndarray) -> bool:
+    """Whether module `index` may not be placed now (out of range, or masked out by `mask`)."""
+    return not 0 <= index < len(mask) or not mask[index]
+
+
+def refused_info(n_modules: int) -> dict[str, Any]:
+    """The info of a forbidden module: it ends the episode as a failed design (-1), like a full arm (the
+    masked agents never choose one, but gymnasium's checker and unmasked agents may)."""
+    return {"step_penalty": 0.0, "terminal": "full", "is_success": False, "invalid_action": True,
+            "action_mask": np.zeros(n_modules, dtype=bool)}
+
+
+def append_slot(arrangement: Arrangement, slot: Slot, weights: Weights,
+                scale: float = 1.0) -> tuple[Arrangement, dict[str, Any]]:
+    """(The arrangement with `slot` appended, the step's info): eq. 8's penalty -(w_J N_J(m) + w_M M(m)) / scale
+    as "step_penalty" (scale: s(w) of a conditioned episode, else 1), the module's "joints" and "mass_kg"
+    (of the slot's design variables), and "terminal" "none" until an outcome says otherwise."""
+    module = arrangement.catalog.modules[slot.index]
+    joints = 1 if module.is_actuator else 0
+    mass_kg = module.mass_for(slot.values)
+    penalty = -(weights.joints * joints + weights.mass * mass_kg) / scale
+    info: dict[str, Any] = {"step_penalty": penalty, "terminal": "none", "joints": joints, "mass_kg": mass_kg}
+    return Arrangement(arrangement.catalog, (*arrangement.slots, slot)), info
+
+
+def step_reward(info: dict[str, Any], terminal: float, mask: np.ndarray) -> float:
+    """The step's reward, its penalty plus the terminal reward of its outcome; records the next action mask
+    in `info`."""
+    info["action_mask"] = mask
+    return float(info["step_penalty"] + terminal)
 
 
 def relabelled_rewards(achieved_goal: np.ndarray, desired_goal: np.ndarray,
