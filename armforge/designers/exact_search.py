@@ -13,6 +13,11 @@ Sound reductions (each removes only arrangements that provably cannot beat the a
 - `armforge.reach.bounds.reach_excluded`: the tool cannot come within the tolerance of the goal for any
   joint angles (the annulus about the first joint's fixed axis; exact with one joint).
 - Prefix bound: the same test with every still-free slot allowed the longest module offset.
+- Axis bound (`armforge.reach.bounds.wrist_excluded`, complete arrangements, goals with a tool axis or
+  an orientation): the last joint's origin is rigid in the tool frame, so in a pose that meets the goal
+  it lies in a ball about a point behind the goal along the required axis; the chain before it must
+  reach that ball (the same annulus test). It removes arms that put the tool on the goal but cannot
+  point it, before any IK.
 - Twins searched lazily: a discrete module with the same group, output frame, geometry and interfaces
   as a strictly cheaper one (or an equally cheap one earlier in the catalog) is a twin of it. Whether
   any pose comes within tolerance depends on the kinematics alone, so the search runs over the
@@ -24,11 +29,11 @@ Sound reductions (each removes only arrangements that provably cannot beat the a
 
 Tasks: an arrangement answers a task when it reaches every goal (each in its own feasible pose); the
 bounds above are applied to every goal's position, and a prefix or an arm is excluded when any goal is
-excluded (so the arm must reach the farthest goal). An orientation requirement or an obstacle only
-removes poses, so it prunes nothing before IK: arms that pass the position bounds are checked goal by
-goal, stopping at the first goal missed (`ReachCache.check_task(until_miss=True)`). With several
-goals, the optimum is the cheapest arm meeting them all (`objective.preference`); below the cost cap
-it is also the one of highest F among them.
+excluded (so the arm must reach the farthest goal). An orientation requirement prunes complete arms by
+the axis bound; an obstacle only removes poses, so it prunes nothing before IK: arms that pass the
+bounds are checked goal by goal, the goal missed most often so far first, stopping at the first goal
+missed (`_first_miss`). With several goals, the optimum is the cheapest arm meeting them all
+(`objective.preference`); below the cost cap it is also the one of highest F among them.
 
 Feasibility only removes poses, so the geometric bounds stay sound. "Proof" means: relative to the
 reach check used (FK-verified IK with seeded restarts, then the feasibility of the pose; it never
@@ -57,10 +62,10 @@ from armforge.arrangement import Arrangement, Slot, allowed_next
 from armforge.catalog import Catalog, Module
 from armforge.errors import ConfigError
 from armforge.goal import Goal
-from armforge.kinematics import output_origin, pose
+from armforge.kinematics import frames, output_origin, pose
 from armforge.objective import DEFAULT_WEIGHTS, Weights
-from armforge.reach import Evaluation, ReachCache, evaluate
-from armforge.reach.bounds import annulus_excluded, axial
+from armforge.reach import Evaluation, ReachCache, ReachResult, evaluate
+from armforge.reach.bounds import annulus_excluded, axial, wrist_excluded
 from armforge.task import Task
 
 
@@ -128,6 +133,12 @@ class ExactConfig:
     """Prefixes popped from the queue before the search stops without a proof. On hebi-x (13 usable
     modules, cheap light brackets) a proof can need 50k-400k expansions (5-15 s, and ~10 nodes queued
     per expansion, about 0.5 KB each); 60k keeps one goal near 5 s and 300 MB."""
+    max_seconds: float | None = None
+    """Wall time the discrete search may take before it stops without a proof (None: no limit). A time
+    limit makes a proof depend on the machine's speed and load: report it with the load average."""
+    prune: bool = True
+    """Apply the geometric bounds (False: check every arrangement in cost order, a brute force that tests
+    use to show the bounds sound)."""
     refine: bool = True
     """Optimise continuous link variables with CMA-ES when the catalog has a continuous link."""
     refine_topologies: int = 3
@@ -141,6 +152,8 @@ class ExactConfig:
                 raise ConfigError(f"{name} must be at least 1")
         if self.refine_topologies < 0:
             raise ConfigError("refine_topologies must not be negative")
+        if self.max_seconds is not None and not self.max_seconds > 0:
+            raise ConfigError("max_seconds must be positive (or None: no limit)")
 
 
 @dataclass
@@ -155,7 +168,7 @@ class SearchResult:
     checked: int
     """Complete arrangements whose reach was checked before the answer (all missed)."""
     excluded: int
-    """Complete arrangements cheaper than the answer ruled out by `reach_excluded`."""
+    """Complete arrangements cheaper than the answer ruled out by a bound (reach or axis)."""
     prefixes_excluded: int
     """Prefixes dropped by the prefix bound (each stands for every completion of it)."""
     expansions: int
@@ -168,6 +181,8 @@ class SearchResult:
     """Twin variants queued because their cheaper sibling came within tolerance in no feasible pose."""
     refined: bool = False
     """True when CMA-ES found a continuous design better than the discrete answer."""
+    excluded_by_axis: int = 0
+    """Of `excluded`, those ruled out by the axis bound alone (goals with a tool axis or orientation)."""
 
     @property
     def objective(self) -> float:
@@ -176,6 +191,7 @@ class SearchResult:
     def proof(self) -> dict[str, Any]:
         """The proof as JSON-ready counts."""
         return {"proven": self.proven, "cheaper_checked": self.checked, "cheaper_excluded": self.excluded,
+                "cheaper_excluded_by_axis": self.excluded_by_axis,
                 "prefixes_excluded": self.prefixes_excluded, "expansions": self.expansions,
                 "dominated_modules": list(self.dominated), "twin_variants": self.twin_variants}
 
@@ -259,6 +275,7 @@ def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT
     """
     start = time.perf_counter()
     config = config or ExactConfig()
+    deadline = None if config.max_seconds is None else start + config.max_seconds
     cache = cache or ReachCache(rng=rng if rng is not None else np.random.default_rng(0))
     task = cache.task(goal)
     targets = [g.array for g in task.goals]
@@ -279,7 +296,10 @@ def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT
 
     root = _Node((), np.eye(4))
     queue: list[tuple[float, tuple[int, ...], _Node]] = [(0.0, (), root)]
-    checked = excluded = prefixes_excluded = expansions = screened = 0
+    checked = excluded = by_axis = prefixes_excluded = expansions = screened = 0
+    subtasks = cache.subtasks(task)
+    goal_misses = [0] * len(subtasks)
+    axis_goals = [g for g in task.goals if g.required_axis is not None]
     cheapest_miss: tuple[float, Arrangement] | None = None
     misses: list[tuple[float, float, Arrangement]] = []
     answer: Arrangement | None = None
@@ -292,22 +312,25 @@ def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT
             arrangement = Arrangement(catalog, tuple(Slot(i) for i in node.indices))
             if cheapest_miss is None:
                 cheapest_miss = (cost, arrangement)
-            if node.excluded(tolerance):
+            if config.prune and node.excluded(tolerance):
                 excluded += 1
+                continue
+            if config.prune and axis_goals and _axis_excluded(arrangement, axis_goals, tolerance):
+                excluded += 1
+                by_axis += 1
                 continue
             if screen is not None and not screen(arrangement):
                 screened += 1
                 continue
-            if checked >= config.max_checks:
+            if checked >= config.max_checks or (deadline is not None and time.perf_counter() > deadline):
                 proven = False
                 break
-            result = cache.check_task(arrangement, task, until_miss=True)
-            if result.reached:
+            missed = _first_miss(cache, arrangement, subtasks, goal_misses)
+            if missed is None:
                 answer = arrangement
                 break
             checked += 1
-            misses.append((result.position_error_m, cost, arrangement))
-            missed = result.results[-1]  # the first goal missed
+            misses.append((missed.position_error_m, cost, arrangement))
             if missed.position_reached and node.indices not in queued_variants:
                 # Within tolerance but in no feasible pose: a heavier, stronger twin may hold it.
                 for variant in twin_variants(node.indices, dearer):
@@ -316,14 +339,16 @@ def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT
                     queued_variants.add(variant)
                     heapq.heappush(queue, (sum(costs[i] for i in variant), variant, node.renamed(variant)))
             continue
-        if expansions >= config.max_expansions:
+        if expansions >= config.max_expansions or (
+                deadline is not None and expansions % 64 == 0 and time.perf_counter() > deadline):
             proven = False
             break
         expansions += 1
         free = catalog.max_modules - len(node.indices) - 1
         for j in np.flatnonzero(allowed_next(catalog, node.indices) & usable):
             child = node.extend(int(j), catalog.modules[j], transforms[j], targets)
-            if not catalog.modules[j].is_end_effector and child.excluded(tolerance, free * reach_per_slot):
+            if (config.prune and not catalog.modules[j].is_end_effector
+                    and child.excluded(tolerance, free * reach_per_slot)):
                 prefixes_excluded += 1
                 continue
             heapq.heappush(queue, (cost + costs[j], child.indices, child))
@@ -335,7 +360,8 @@ def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT
     result_obj = SearchResult(
         evaluation=best, proven=proven and screened == 0, discrete_objective=best.objective, checked=checked,
         excluded=excluded, prefixes_excluded=prefixes_excluded, expansions=expansions, ik_calls=0, seconds=0.0,
-        dominated=[catalog.modules[i].name for i in sorted(dominated)], twin_variants=len(queued_variants))
+        dominated=[catalog.modules[i].name for i in sorted(dominated)], twin_variants=len(queued_variants),
+        excluded_by_axis=by_axis)
     link_index = catalog.continuous_link
     if config.refine and link_index is not None and config.refine_topologies > 0:
         nearest = [a for _, c, a in sorted(misses, key=lambda t: t[0]) if c < weights.cost(answer)
@@ -350,6 +376,29 @@ def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT
     result_obj.ik_calls = cache.ik_calls - ik_before
     result_obj.seconds = time.perf_counter() - start
     return result_obj
+
+
+def _first_miss(cache: ReachCache, arrangement: Arrangement, subtasks: Sequence[Task],
+                goal_misses: list[int]) -> ReachResult | None:
+    """The reach result of the first goal `arrangement` misses, or None when it meets every goal.
+
+    The goals are checked one by one, those missed most often so far in this search first (ties in task
+    order), and the count of the goal missed goes up: a miss is then found with fewer IK calls. Only the
+    order of the checks changes, not which arm is the answer (it must meet every goal).
+    """
+    for k in sorted(range(len(subtasks)), key=lambda k: -goal_misses[k]):
+        result = cache.check(arrangement, subtasks[k])
+        if not result.reached:
+            goal_misses[k] += 1
+            return result
+    return None
+
+
+def _axis_excluded(arrangement: Arrangement, goals: Sequence[Goal], tolerance_m: float) -> bool:
+    """True when the axis bound proves that `arrangement` meets some goal's tool axis in no pose at it."""
+    world = frames(arrangement)
+    joint_slots = [i for i, m in enumerate(arrangement.modules) if m.is_actuator]
+    return any(wrist_excluded(world, joint_slots, g, tolerance_m) for g in goals)
 
 
 def _valid(catalog: Catalog, indices: Sequence[int]) -> bool:

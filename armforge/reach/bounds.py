@@ -9,6 +9,11 @@
   around that point (triangle inequality). With one joint this test is exact.
 - `excluded_by_chain` / `annulus_excluded`: the same test on given points, which the exact search
   also applies to prefixes (every still-free slot allowed the longest module offset).
+- `wrist_excluded`: for a goal with a tool axis (or an orientation, whose z axis it bounds), the last
+  joint's origin is rigid in the tool frame (at v there), so in any pose that meets the goal it lies
+  within t + |v_z| 2 sin(theta / 2) + |v_perp| of the point g + v_z a (g the goal, a its axis, theta
+  the angular tolerance, t the position tolerance); the chain up to that joint must reach that ball,
+  by the same annulus test. This prunes arms that can put the tool on the goal but cannot point it.
 
 Goals here are already-validated (3,) arrays in m (`armforge.goal.Goal.array`).
 """
@@ -21,6 +26,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from armforge.arrangement import Arrangement
+from armforge.goal import Goal
 from armforge.kinematics import end_effector_position, frames, max_reach_m
 from armforge.reach.checker import DEFAULT_TOLERANCE_M, ReachResult
 
@@ -90,3 +96,34 @@ def reach_excluded(arrangement: Arrangement, goal: np.ndarray,
         return float(np.linalg.norm(tool - target)) >= tolerance_m + EPS_M
     points = [j[:3, 3] for j in joints[1:]] + [tool]
     return excluded_by_chain(points, joints[0], target, tolerance_m)
+
+
+def axis_tolerance_rad(goal: Goal) -> float | None:
+    """The largest angle (rad) the tool axis may make with `goal.required_axis` in a pose that meets the
+    goal (an orientation's tolerance bounds the angle of its z axis too), or None for a position goal."""
+    if goal.tool_axis is not None and goal.axis_tolerance_deg is not None:
+        return math.radians(goal.axis_tolerance_deg)
+    if goal.orientation is not None and goal.orientation_tolerance_deg is not None:
+        return math.radians(goal.orientation_tolerance_deg)
+    return None
+
+
+def wrist_excluded(world: Sequence[np.ndarray], joint_slots: Sequence[int], goal: Goal, tolerance_m: float) -> bool:
+    """True when no joint angles meet both the position and the tool-axis requirement of `goal` (a proof).
+
+    world: `kinematics.frames` of a complete arrangement at zero joint angles (module input frames,
+    then the tool frame); joint_slots: the slot of every actuator, in order. False for a goal without
+    an axis requirement or an arm without a joint. See the module docstring.
+    """
+    axis, theta = goal.required_axis, axis_tolerance_rad(goal)
+    if axis is None or theta is None or not joint_slots:
+        return False
+    tool = world[-1]
+    joints = [world[i + 1] for i in joint_slots]
+    last = joints[-1][:3, 3]
+    v = tool[:3, :3].T @ (last - tool[:3, 3])  # the last joint's origin in the tool frame (rigid there)
+    v_z = float(v[2])
+    radius = tolerance_m + abs(v_z) * 2.0 * math.sin(min(theta, math.pi) / 2.0) + math.hypot(v[0], v[1])
+    centre = goal.array + v_z * axis
+    points = [j[:3, 3] for j in joints[1:]] or [joints[0][:3, 3]]
+    return excluded_by_chain(points, joints[0], centre, radius)

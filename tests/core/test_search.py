@@ -2,19 +2,25 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import tomllib
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import armforge
 from armforge.arrangement import Arrangement, Slot, allowed_next
 from armforge.catalog import Catalog, load_catalog, parse_catalog
 from armforge.designers.exact_search import ExactConfig, dominated_modules, exact_search, refine_continuous
-from armforge.goal import Goal
-from armforge.kinematics import end_effector_position
+from armforge.experiments.streams import stream
+from armforge.goal import GOAL_BOUND_M, Goal, quaternion_from_rotation
+from armforge.kinematics import end_effector_position, frames
 from armforge.objective import Weights
 from armforge.reach import ReachCache, ReachChecker, reach_excluded
+from armforge.reach.bounds import wrist_excluded
 
 ACTUATOR = {"group": "actuator", "inputs": ["base", "mount"], "output": "flange", "output_offset_m": 0.05,
             "peak_torque_nm": 10.0, "continuous_torque_nm": 5.0}
@@ -203,3 +209,111 @@ def test_a_twin_too_weak_to_hold_the_pose_brings_in_its_stronger_twin(checker: R
     # Brute force over every arrangement of the catalog agrees: nothing cheaper reaches feasibly.
     arms = complete_arrangements(catalog)
     assert not any(Weights().cost(a) < Weights().cost(strong) - 1e-12 and cache.check(a, goal).reached for a in arms)
+
+
+def _random_arm(catalog: Catalog, rng: np.random.Generator) -> Arrangement:
+    """A random complete arm by the connection rules, a continuous module's values drawn within bounds."""
+    indices: list[int] = []
+    while not indices or not catalog.modules[indices[-1]].is_end_effector:
+        indices.append(int(rng.choice(np.flatnonzero(allowed_next(catalog, indices)))))
+    return Arrangement(catalog, tuple(Slot(i, tuple(float(rng.uniform(lo, hi)) for lo, hi in
+                                                    catalog.modules[i].variable_bounds)) for i in indices))
+
+
+def _tilted(axis: np.ndarray, angle: float, rng: np.random.Generator) -> np.ndarray:
+    """`axis` turned by `angle` rad about a random direction perpendicular to it."""
+    side = np.cross(axis, rng.normal(size=3))
+    side /= np.linalg.norm(side)
+    return math.cos(angle) * axis + math.sin(angle) * side
+
+
+def test_axis_bound_never_excludes_a_pose_that_meets_the_goal() -> None:
+    """Goals met by construction (a random pose's tool point and axis, moved within both tolerances, or
+    its rotation as an orientation) are never excluded; random axes at the same points sometimes are."""
+    catalog = load_catalog("hebi-x")
+    rng = np.random.default_rng(3)
+    tested = excluded = 0
+    while tested < 400:
+        arm = _random_arm(catalog, rng)
+        tool = frames(arm, rng.uniform(-math.pi, math.pi, arm.n_joints))[-1]
+        tolerance_m, tolerance_deg = float(rng.uniform(0.005, 0.03)), float(rng.uniform(1.0, 30.0))
+        offset = rng.normal(size=3)
+        position = tool[:3, 3] + offset / np.linalg.norm(offset) * tolerance_m * rng.uniform(0.0, 0.99)
+        if np.any(np.abs(position) > GOAL_BOUND_M):
+            continue
+        axis = _tilted(tool[:3, 2], math.radians(tolerance_deg) * rng.uniform(0.0, 0.99), rng)
+        world = frames(arm)
+        joints = [i for i, m in enumerate(arm.modules) if m.is_actuator]
+        met = [Goal(tuple(position), tool_axis=tuple(axis / np.linalg.norm(axis)), axis_tolerance_deg=tolerance_deg),
+               Goal(tuple(position), orientation=quaternion_from_rotation(tool[:3, :3]),
+                    orientation_tolerance_deg=tolerance_deg)]
+        for goal in met:
+            assert not wrist_excluded(world, joints, goal, tolerance_m), (arm.names, goal)
+        other = rng.normal(size=3)
+        other_goal = Goal(tuple(position), tool_axis=tuple(other / np.linalg.norm(other)),
+                          axis_tolerance_deg=tolerance_deg)
+        excluded += wrist_excluded(world, joints, other_goal, tolerance_m)
+        tested += 1
+    assert excluded > 40  # the bound is not vacuous: it proves many random axes unreachable
+
+
+def test_axis_bound_on_one_joint_arms() -> None:
+    """A one-joint hebi-x arm with the gripper on the flange points along its joint axis: up at the base,
+    so it meets a tool-up goal on its axis and provably no tool-down goal (its position bound keeps both)."""
+    catalog = load_catalog("hebi-x")
+    arm = Arrangement.from_names(catalog, ["X5-1", "gripper"])
+    tip = end_effector_position(arm)
+    world, joints = frames(arm), [0]
+    assert not reach_excluded(arm, tip)
+    assert not wrist_excluded(world, joints, Goal(tuple(tip), tool_axis=(0.0, 0.0, 1.0)), 0.02)
+    assert wrist_excluded(world, joints, Goal(tuple(tip), tool_axis=(0.0, 0.0, -1.0)), 0.02)
+    assert not wrist_excluded(world, joints, Goal(tuple(tip)), 0.02)  # no axis asked: no verdict
+
+
+@pytest.fixture(scope="module")
+def mini5() -> Catalog:
+    """paper-mini's modules and rules with at most 5 modules an arm (121 arms), so brute force stays cheap."""
+    data = tomllib.loads(Path(armforge.__file__).with_name("catalogs").joinpath("paper-mini.toml").read_text())
+    return parse_catalog({**data, "max_modules": 5}, where="paper-mini (5 modules)")
+
+
+def _posed_goals(catalog: Catalog, kind: str, count: int) -> list[Goal]:
+    """Goals of `kind`: validation positions ("position"), or the tool frame of random arms at random
+    angles ("axis": its point and z axis; "orientation": its point and rotation), reachable by construction."""
+    if kind == "position":
+        return [Goal(tuple(p)) for p in stream("validation").goals(count)]
+    rng = np.random.default_rng(11)
+    arms = [a for a in complete_arrangements(catalog) if a.n_joints >= 2]
+    goals = []
+    for k in rng.choice(len(arms), count, replace=False):
+        tool = frames(arms[k], rng.uniform(-math.pi, math.pi, arms[k].n_joints))[-1]
+        point = tuple(float(v) for v in tool[:3, 3])
+        goals.append(Goal(point, tool_axis=tuple(float(v) for v in tool[:3, 2])) if kind == "axis" else
+                     Goal(point, orientation=quaternion_from_rotation(tool[:3, :3])))
+    return goals
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["position", "axis", "orientation"])
+def test_bounded_search_finds_the_brute_force_optimum_on_paper_mini(kind: str, mini5: Catalog,
+                                                                     checker: ReachChecker) -> None:
+    """On paper-mini goals (validation positions; tool axes and orientations of random poses), the search with
+    every bound returns the same answer as the same uniform-cost search with none (which checks every
+    cheaper arm). Each check seeds its own IK (rng None), so a result depends on the arm and goal alone:
+    the two agree unless a bound excluded an arm that reaches."""
+    assert len(complete_arrangements(mini5)) == 121
+    config = ExactConfig(refine=False, max_checks=200)
+    pruned = by_axis = reached = 0
+    for goal in _posed_goals(mini5, kind, 3):
+        cache = ReachCache(checker)
+        bounded = exact_search(mini5, goal, cache=cache, config=config)
+        brute = exact_search(mini5, goal, cache=cache, config=dataclasses.replace(config, prune=False))
+        assert bounded.proven and brute.proven
+        assert bounded.evaluation.arrangement.names == brute.evaluation.arrangement.names
+        assert bounded.evaluation.reach.reached == brute.evaluation.reach.reached
+        assert brute.excluded == brute.prefixes_excluded == 0 and brute.checked >= bounded.checked
+        pruned += bounded.excluded + bounded.prefixes_excluded
+        by_axis += bounded.excluded_by_axis
+        reached += bounded.evaluation.reach.reached
+    assert pruned > 0 and reached > 0
+    assert (by_axis > 0) == (kind != "position")
