@@ -147,10 +147,14 @@ class TwinCritic(nn.Module):
 
 
 def polyak_update(target: nn.Module, online: nn.Module, tau: float) -> None:
-    """target <- (1 - tau) * target + tau * online, parameter by parameter."""
+    """target <- (1 - tau) * target + tau * online, every parameter in each tensor operation (foreach: the
+    same two operations per element as a loop over the parameters, without the loop's Python overhead)."""
     with torch.no_grad():
-        for t, o in zip(target.parameters(), online.parameters(), strict=True):
-            t.mul_(1.0 - tau).add_(o, alpha=tau)
+        targets, onlines = list(target.parameters()), list(online.parameters())
+        if len(targets) != len(onlines):
+            raise ValueError("polyak_update: the target and online networks differ in shape")
+        torch._foreach_mul_(targets, 1.0 - tau)
+        torch._foreach_add_(targets, onlines, alpha=tau)
 
 
 def adam(parameters: Iterable[torch.Tensor], *, lr: float) -> torch.optim.Adam:
