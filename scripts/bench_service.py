@@ -8,7 +8,8 @@ warm-up it measures, over real HTTP with httpx:
 - latency, one design at a time: POST /designs until GET says succeeded (image excluded), and until
   the image is ready (image included), polled every 5 ms;
 - sustained throughput: N designs submitted by C concurrent clients, designs/s from the first POST
-  until the last one succeeded, and until the last image was ready.
+  until the last one succeeded, and until the last image was ready; CPU per design of each process
+  group (from /proc) over both spans (`cpu_ms_per_design_until_done_*`: until the last succeeded);
 - task latency, one at a time: a two-goal pick-and-place task (suite pick-place, test seed 2: goals on
   a table top, the gripper pointing down; docs/TASKS.md) from POST until succeeded and until its
   picture (every pose) is ready;
@@ -230,6 +231,8 @@ def throughput(base: str, goal_list: list[list[float] | dict[str, Any]], concurr
             body = wait_for(design_id, lambda b: b["status"] in ("succeeded", "failed"))
             finished.append(dt.datetime.fromisoformat(body["finished_at"]).timestamp())
             reached += bool(body.get("reached"))
+        cpu_done = {name: group_cpu_s(pgid) for name, pgid in groups.items()}
+        client_done = time.process_time()
         for design_id in sorted(ids):
             wait_for(design_id, lambda b: b["image_status"] != "pending")
         image_at = time.perf_counter() - start
@@ -238,6 +241,11 @@ def throughput(base: str, goal_list: list[list[float] | dict[str, Any]], concurr
     cpu = {f"cpu_ms_per_design_{name}": 1000 * (group_cpu_s(pgid) - cpu_before[name]) / n
            for name, pgid in groups.items()}
     cpu["cpu_ms_per_design_bench_client"] = 1000 * (time.process_time() - client_before) / n
+    # The same until the last design succeeded (the pictures still drawing then): what the designs
+    # themselves cost; the figures above include the idle polling while the pictures catch up.
+    cpu.update({f"cpu_ms_per_design_until_done_{name}": 1000 * (cpu_done[name] - cpu_before[name]) / n
+                for name in groups})
+    cpu["cpu_ms_per_design_until_done_bench_client"] = 1000 * (client_done - client_before) / n
     tasks = sum(isinstance(item, dict) for item in goal_list)
     return {"designs": n, "tasks_in_mix": tasks, "concurrency": concurrency, "reached_under_load": reached,
             "posted_per_s": n / posted_s,

@@ -16,10 +16,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from celery import Celery, Task, shared_task
-from sqlalchemy import update
+from sqlalchemy import select, update
 
 from app.core.config import Settings, get_settings
-from app.core.db import session_scope
+from app.core.db import begin_readonly, session_scope
 from app.core.queue import DESIGN_QUEUE, DESIGN_TASK, RENDER_TASK, TRAIN_TASK, BrokerUnavailable, enqueue, make_celery
 from app.models import Design, PolicyVersion, TrainingJob, utcnow
 from app.services.registry import ArtifactCorrupt, artifact_path, register_version
@@ -158,8 +158,33 @@ def _reset_reach_checker() -> None:
 
 @shared_task(name=RENDER_TASK, bind=True, acks_late=True, reject_on_worker_lost=True, ignore_result=True)
 def render_task(self: Task, design_id: int) -> str:
-    """Draw a succeeded design's PNG and thumbnail (idempotent: a drawn design is skipped)."""
-    return render_design_image(get_settings(), design_id)
+    """Draw a succeeded design's PNG and thumbnail (idempotent: a drawn design is skipped), after the
+    designs waiting in the queue, or `render_defer_max_s` at most."""
+    settings = get_settings()
+    defer_while_designs_wait(settings)
+    return render_design_image(settings, design_id)
+
+
+RENDER_DEFER_POLL_S = 0.05
+
+
+def defer_while_designs_wait(settings: Settings, *, poll_s: float = RENDER_DEFER_POLL_S) -> float:
+    """Wait while designs are queued (at most `render_defer_max_s`); returns the seconds waited.
+
+    A picture costs 3-4 designs' CPU (docs/BENCHMARKS.md, "Service"); the verified design is the
+    answer, so on a machine the two share, the designs waiting for a worker go first. Lowering the
+    renders worker's priority (WORKER_NICE) still gave it ~10 % of the CPU during a burst.
+    """
+    start = time.monotonic()
+    deadline = start + settings.render_defer_max_s
+    while time.monotonic() < deadline:
+        with session_scope(settings) as session:
+            begin_readonly(session)  # a WAL snapshot: no write lock taken from the designs
+            waiting = session.scalar(select(Design.id).where(Design.status == JobStatus.QUEUED).limit(1))
+        if waiting is None:
+            break
+        time.sleep(poll_s)
+    return time.monotonic() - start
 
 
 def render_design_image(settings: Settings, design_id: int) -> str:

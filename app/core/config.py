@@ -62,6 +62,9 @@ class Settings(BaseSettings):
     design_time_limit_s: float = Field(30.0, gt=0, allow_inf_nan=False,
                                        description="A design still running after this long ends failed with the "
                                                    "reason (the worker's own deadline)")
+    render_defer_max_s: float = Field(10.0, ge=0, allow_inf_nan=False,
+                                      description="While designs wait in the queue, a picture waits for them, at "
+                                                  "most this long (s), so the designs get the CPU first; 0: never")
     checkpoint_store_interval_s: float = Field(10.0, ge=0, allow_inf_nan=False,
                                                description="At most one training checkpoint per job is copied into "
                                                            "the database per this many seconds (0: every one)")

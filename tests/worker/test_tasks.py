@@ -407,3 +407,23 @@ def test_a_two_goal_task_is_designed_goal_by_goal_and_its_picture_drawn(settings
         image = client.get(body["links"]["image"])
         assert image.status_code == 200 and image.content == row.image_png
     dispose_engines()
+
+
+def test_a_picture_waits_for_the_queued_designs_at_most_its_cap(settings: Settings) -> None:
+    from worker.tasks import defer_while_designs_wait
+
+    assert defer_while_designs_wait(settings) < 0.5  # nothing queued: no wait
+    design_id = queue_design(settings, None)
+    capped = settings.model_copy(update={"render_defer_max_s": 0.4})
+    assert 0.4 <= defer_while_designs_wait(capped, poll_s=0.02) < 1.5  # still queued at the cap: drawn anyway
+    assert defer_while_designs_wait(capped.model_copy(update={"render_defer_max_s": 0})) < 0.1  # 0: never waits
+
+    def claim_soon() -> None:
+        time.sleep(0.3)
+        assert claim(settings, Design, design_id, new_owner())
+
+    claimer = threading.Thread(target=claim_soon)
+    claimer.start()
+    waited = defer_while_designs_wait(settings.model_copy(update={"render_defer_max_s": 10}), poll_s=0.02)
+    claimer.join()
+    assert 0.3 <= waited < 2.0  # the design left the queue (a worker took it): the picture goes ahead
