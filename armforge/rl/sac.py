@@ -150,7 +150,8 @@ def polyak_update(target: nn.Module, online: nn.Module, tau: float) -> None:
     """target <- (1 - tau) * target + tau * online, every parameter in each tensor operation (foreach: the
     same two operations per element as a loop over the parameters, without the loop's Python overhead)."""
     with torch.no_grad():
-        targets, onlines = list(target.parameters()), list(online.parameters())
+        targets: list[torch.Tensor] = list(target.parameters())
+        onlines: list[torch.Tensor] = list(online.parameters())
         if len(targets) != len(onlines):
             raise ValueError("polyak_update: the target and online networks differ in shape")
         torch._foreach_mul_(targets, 1.0 - tau)
