@@ -201,7 +201,8 @@ def group_cpu_s(pgid: int) -> float:
 
 
 def throughput(base: str, goal_list: list[list[float] | dict[str, Any]], concurrency: int,
-               groups: dict[str, int] | None = None, headers: dict[str, str] | None = None) -> dict[str, float]:
+               groups: dict[str, int] | None = None, headers: dict[str, str] | None = None,
+               wait_for_images: bool = True) -> dict[str, float]:
     """N designs posted by `concurrency` clients; rates from the first POST to the last finish.
 
     Each design's finish is the server's `finished_at`. The poller waits on one design at a time,
@@ -233,7 +234,7 @@ def throughput(base: str, goal_list: list[list[float] | dict[str, Any]], concurr
             reached += bool(body.get("reached"))
         cpu_done = {name: group_cpu_s(pgid) for name, pgid in groups.items()}
         client_done = time.process_time()
-        for design_id in sorted(ids):
+        for design_id in sorted(ids) if wait_for_images else ():
             wait_for(design_id, lambda b: b["image_status"] != "pending")
         image_at = time.perf_counter() - start
     n = len(goal_list)
@@ -247,9 +248,9 @@ def throughput(base: str, goal_list: list[list[float] | dict[str, Any]], concurr
                 for name in groups})
     cpu["cpu_ms_per_design_until_done_bench_client"] = 1000 * (client_done - client_before) / n
     tasks = sum(isinstance(item, dict) for item in goal_list)
+    images = {"designs_with_image_per_s": n / image_at} if wait_for_images else {}
     return {"designs": n, "tasks_in_mix": tasks, "concurrency": concurrency, "reached_under_load": reached,
-            "posted_per_s": n / posted_s,
-            "designs_per_s": n / done_at, "designs_with_image_per_s": n / image_at, "wall_s": image_at, **cpu}
+            "posted_per_s": n / posted_s, "designs_per_s": n / done_at, **images, "wall_s": image_at, **cpu}
 
 
 def task_latency(samples: list[dict[str, float | bool]]) -> dict[str, float | int]:
@@ -276,6 +277,9 @@ def main() -> int:
                         help="two-goal pick-and-place tasks timed one at a time (0: none)")
     parser.add_argument("--task-share", type=float, default=0.0,
                         help="share of the throughput designs that are pick-and-place tasks (default 0)")
+    parser.add_argument("--no-image-wait", action="store_true",
+                        help="end the throughput part when the last design succeeded, not when the last picture is "
+                             "drawn (on a busy machine the lowered renders worker can take many minutes)")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--limiter", action="store_true", help="measure the rate limiter's cost instead")
     parser.add_argument("--checkpoint-copy", action="store_true",
@@ -311,7 +315,8 @@ def main() -> int:
         done = sorted(s["done_s"] for s in samples)
         image = sorted(s["image_s"] for s in samples)
         load = throughput(running.base, mix(goals(args.designs, args.seed + 2), tasks, args.task_share, args.seed),
-                          args.concurrency, {**running.groups(), **servers}, headers={"X-API-Key": key})
+                          args.concurrency, {**running.groups(), **servers}, headers={"X-API-Key": key},
+                          wait_for_images=not args.no_image_wait)
         result: dict[str, Any] = {
             "backend": args.backend,
             "latency_samples": len(samples),
