@@ -13,11 +13,12 @@ Sound reductions (each removes only arrangements that provably cannot beat the a
 - `armforge.reach.bounds.reach_excluded`: the tool cannot come within the tolerance of the goal for any
   joint angles (the annulus about the first joint's fixed axis; exact with one joint).
 - Prefix bound: the same test with every still-free slot allowed the longest module offset.
-- Axis bound (`armforge.reach.bounds.wrist_excluded`, complete arrangements, goals with a tool axis or
-  an orientation): the last joint's origin is rigid in the tool frame, so in a pose that meets the goal
-  it lies in a ball about a point behind the goal along the required axis; the chain before it must
-  reach that ball (the same annulus test). It removes arms that put the tool on the goal but cannot
-  point it, before any IK.
+- Axis bounds (complete arrangements, goals with a tool axis or an orientation): `bounds.cone_excluded`,
+  the tool axis cannot turn within the tolerance of the required axis at all (each joint axis keeps a
+  fixed angle to the one before); `bounds.wrist_excluded`, the last joint's origin is rigid in the tool
+  frame, so in a pose that meets the goal it lies in a ball about a point behind the goal along the
+  required axis, which the chain before it must reach (the same annulus test). They remove arms that
+  put the tool on the goal but cannot point it, before any IK.
 - Twins searched lazily: a discrete module with the same group, output frame, geometry and interfaces
   as a strictly cheaper one (or an equally cheap one earlier in the catalog) is a twin of it. Whether
   any pose comes within tolerance depends on the kinematics alone, so the search runs over the
@@ -65,7 +66,7 @@ from armforge.goal import Goal
 from armforge.kinematics import frames, output_origin, pose
 from armforge.objective import DEFAULT_WEIGHTS, Weights
 from armforge.reach import Evaluation, ReachCache, ReachResult, evaluate
-from armforge.reach.bounds import annulus_excluded, axial, wrist_excluded
+from armforge.reach.bounds import annulus_excluded, axial, cone_excluded, wrist_excluded
 from armforge.task import Task
 
 
@@ -398,7 +399,8 @@ def _axis_excluded(arrangement: Arrangement, goals: Sequence[Goal], tolerance_m:
     """True when the axis bound proves that `arrangement` meets some goal's tool axis in no pose at it."""
     world = frames(arrangement)
     joint_slots = [i for i, m in enumerate(arrangement.modules) if m.is_actuator]
-    return any(wrist_excluded(world, joint_slots, g, tolerance_m) for g in goals)
+    return any(cone_excluded(world, joint_slots, g) or wrist_excluded(world, joint_slots, g, tolerance_m)
+               for g in goals)
 
 
 def _valid(catalog: Catalog, indices: Sequence[int]) -> bool:

@@ -57,9 +57,10 @@ BENCHMARKS_MD = Path("docs") / "BENCHMARKS.md"
 """Where --write-docs writes, relative to the checkout it runs in."""
 SECTION = "## Designers"
 SUITE_SECTION = "## Task suites"
-SUITE_EXACT_CHECKS = 400
+SUITE_EXACT_CHECKS = 1500
 """Reach checks exact search may spend on one suite task (a task's checks cost more than a goal's:
-orientation stages and several goals); it proves the optimum where it finishes within them."""
+orientation stages and several goals); it proves the optimum where it finishes within them. 400 until
+2026-12-16; with the axis bounds a validation pick-place task needed 920 (about 40 s of CPU)."""
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,12 @@
   within t + |v_z| 2 sin(theta / 2) + |v_perp| of the point g + v_z a (g the goal, a its axis, theta
   the angular tolerance, t the position tolerance); the chain up to that joint must reach that ball,
   by the same annulus test. This prunes arms that can put the tool on the goal but cannot point it.
+- `cone_excluded`: directions alone. The first joint's axis w_1 is fixed in the world; each later
+  joint's axis makes a fixed angle with the one before (rotating about an axis keeps angles to it), and
+  the tool axis a fixed angle with the last joint's. So the angle from w_1 of each axis in turn lies in
+  an interval that grows by that fixed angle each way (the triangle inequality on the sphere, clipped to
+  [0, pi]); the required axis must come within its tolerance of the tool axis's interval. Exact for one
+  joint; it prunes, e.g., arms whose joints are all parallel and whose tool cannot point down.
 
 Goals here are already-validated (3,) arrays in m (`armforge.goal.Goal.array`).
 """
@@ -32,6 +38,8 @@ from armforge.reach.checker import DEFAULT_TOLERANCE_M, ReachResult
 
 EPS_M = 1e-9
 """Slack on every bound comparison so that rounding can only keep an arrangement, never drop one."""
+ANGLE_EPS_RAD = 1e-7
+"""The same slack on angles (acos near 0 or pi loses precision: 1e-7 rad covers it)."""
 
 
 def beyond_reach(arrangement: Arrangement, goal: np.ndarray, tolerance_m: float = DEFAULT_TOLERANCE_M
@@ -127,3 +135,23 @@ def wrist_excluded(world: Sequence[np.ndarray], joint_slots: Sequence[int], goal
     centre = goal.array + v_z * axis
     points = [j[:3, 3] for j in joints[1:]] or [joints[0][:3, 3]]
     return excluded_by_chain(points, joints[0], centre, radius)
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> float:
+    """The angle (rad) between two unit vectors."""
+    return math.acos(max(-1.0, min(1.0, float(np.dot(a, b)))))
+
+
+def cone_excluded(world: Sequence[np.ndarray], joint_slots: Sequence[int], goal: Goal) -> bool:
+    """True when no joint angles turn the tool axis within the goal's angular tolerance of its required
+    axis (a proof; positions play no part). Arguments as `wrist_excluded`; see the module docstring."""
+    axis, theta = goal.required_axis, axis_tolerance_rad(goal)
+    if axis is None or theta is None or not joint_slots:
+        return False
+    axes = [world[i + 1][:3, 2] for i in joint_slots] + [world[-1][:3, 2]]
+    low = high = 0.0  # the angle from the first axis of the axis in turn
+    for before, after in zip(axes[:-1], axes[1:], strict=True):
+        step = _angle(before, after)
+        low, high = (0.0 if low <= step <= high else min(abs(low - step), abs(high - step))), min(math.pi, high + step)
+    wanted = _angle(axes[0], axis)
+    return wanted < low - theta - ANGLE_EPS_RAD or wanted > high + theta + ANGLE_EPS_RAD

@@ -20,7 +20,7 @@ from armforge.goal import GOAL_BOUND_M, Goal, quaternion_from_rotation
 from armforge.kinematics import end_effector_position, frames
 from armforge.objective import Weights
 from armforge.reach import ReachCache, ReachChecker, reach_excluded
-from armforge.reach.bounds import wrist_excluded
+from armforge.reach.bounds import cone_excluded, wrist_excluded
 
 ACTUATOR = {"group": "actuator", "inputs": ["base", "mount"], "output": "flange", "output_offset_m": 0.05,
             "peak_torque_nm": 10.0, "continuous_torque_nm": 5.0}
@@ -232,7 +232,7 @@ def test_axis_bound_never_excludes_a_pose_that_meets_the_goal() -> None:
     its rotation as an orientation) are never excluded; random axes at the same points sometimes are."""
     catalog = load_catalog("hebi-x")
     rng = np.random.default_rng(3)
-    tested = excluded = 0
+    tested = excluded = cones = 0
     while tested < 400:
         arm = _random_arm(catalog, rng)
         tool = frames(arm, rng.uniform(-math.pi, math.pi, arm.n_joints))[-1]
@@ -249,12 +249,14 @@ def test_axis_bound_never_excludes_a_pose_that_meets_the_goal() -> None:
                     orientation_tolerance_deg=tolerance_deg)]
         for goal in met:
             assert not wrist_excluded(world, joints, goal, tolerance_m), (arm.names, goal)
+            assert not cone_excluded(world, joints, goal), (arm.names, goal)
         other = rng.normal(size=3)
         other_goal = Goal(tuple(position), tool_axis=tuple(other / np.linalg.norm(other)),
                           axis_tolerance_deg=tolerance_deg)
         excluded += wrist_excluded(world, joints, other_goal, tolerance_m)
+        cones += cone_excluded(world, joints, other_goal)
         tested += 1
-    assert excluded > 40  # the bound is not vacuous: it proves many random axes unreachable
+    assert excluded > 40 and cones > 10  # not vacuous: they prove many random axes unreachable
 
 
 def test_axis_bound_on_one_joint_arms() -> None:
@@ -267,6 +269,9 @@ def test_axis_bound_on_one_joint_arms() -> None:
     assert not reach_excluded(arm, tip)
     assert not wrist_excluded(world, joints, Goal(tuple(tip), tool_axis=(0.0, 0.0, 1.0)), 0.02)
     assert wrist_excluded(world, joints, Goal(tuple(tip), tool_axis=(0.0, 0.0, -1.0)), 0.02)
+    for angle_deg, excluded in ((9.9, False), (10.1, True)):  # the cone about +z is exact for one joint
+        axis = (math.sin(math.radians(angle_deg)), 0.0, math.cos(math.radians(angle_deg)))
+        assert cone_excluded(world, joints, Goal(tuple(tip), tool_axis=axis, axis_tolerance_deg=10.0)) == excluded
     assert not wrist_excluded(world, joints, Goal(tuple(tip)), 0.02)  # no axis asked: no verdict
 
 
