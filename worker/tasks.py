@@ -8,6 +8,7 @@ two modules do not import each other; a task publishes with the app that runs it
 
 from __future__ import annotations
 
+import datetime as dt
 import importlib
 import logging
 import math
@@ -169,18 +170,22 @@ RENDER_DEFER_POLL_S = 0.05
 
 
 def defer_while_designs_wait(settings: Settings, *, poll_s: float = RENDER_DEFER_POLL_S) -> float:
-    """Wait while designs are queued (at most `render_defer_max_s`); returns the seconds waited.
+    """Wait while designs submitted in the last `render_defer_max_s` are queued, at most that long;
+    returns the seconds waited.
 
     A picture costs 3-4 designs' CPU (docs/BENCHMARKS.md, "Service"); the verified design is the
     answer, so on a machine the two share, the designs waiting for a worker go first. Lowering the
-    renders worker's priority (WORKER_NICE) still gave it ~10 % of the CPU during a burst.
+    renders worker's priority (WORKER_NICE) still gave it ~10 % of the CPU during a burst. Older
+    queued rows (a lost message the reconciler has yet to re-send) hold no picture back.
     """
     start = time.monotonic()
     deadline = start + settings.render_defer_max_s
     while time.monotonic() < deadline:
+        recent = utcnow() - dt.timedelta(seconds=settings.render_defer_max_s)
         with session_scope(settings) as session:
             begin_readonly(session)  # a WAL snapshot: no write lock taken from the designs
-            waiting = session.scalar(select(Design.id).where(Design.status == JobStatus.QUEUED).limit(1))
+            waiting = session.scalar(select(Design.id).where(Design.status == JobStatus.QUEUED,
+                                                             Design.created_at >= recent).limit(1))
         if waiting is None:
             break
         time.sleep(poll_s)

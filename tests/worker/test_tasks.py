@@ -413,6 +413,11 @@ def test_a_picture_waits_for_the_queued_designs_at_most_its_cap(settings: Settin
     from worker.tasks import defer_while_designs_wait
 
     assert defer_while_designs_wait(settings) < 0.5  # nothing queued: no wait
+    stray = queue_design(settings, None)
+    with session_scope(settings) as session:  # a row queued an hour ago (its message lost) holds nothing back
+        session.execute(update(Design).where(Design.id == stray)
+                        .values(created_at=utcnow() - dt.timedelta(hours=1)))
+    assert defer_while_designs_wait(settings) < 0.5
     design_id = queue_design(settings, None)
     capped = settings.model_copy(update={"render_defer_max_s": 0.4})
     assert 0.4 <= defer_while_designs_wait(capped, poll_s=0.02) < 1.5  # still queued at the cap: drawn anyway
