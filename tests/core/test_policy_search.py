@@ -81,9 +81,10 @@ def test_search_mode_is_data_and_never_worse_than_greedy() -> None:
 
 
 def test_user_weights_move_the_search_in_the_expected_direction() -> None:
-    # The DQN was trained for the default weights; the search ranks and verifies under the user's.
+    # The guide is conditioned on the weights, and the search ranks and verifies under the user's. The
+    # goal is validation goal 23 (armforge.experiments.streams), where the default weights buy mass.
     search = PolicySpec("hebi-x-dqn", "search")
-    goal = [-0.38, 0.17, 0.32]
+    goal = [-0.4303, -0.3371, 0.452]
     default = design(goal, Weights(), policy=search)
     light = design(goal, Weights(joints=0.0, mass=1.0), policy=search)  # mass is expensive
     free = design(goal, Weights(joints=0.0, mass=0.0), policy=search)  # nothing is
