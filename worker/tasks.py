@@ -166,7 +166,10 @@ def render_task(self: Task, design_id: int) -> str:
     return render_design_image(settings, design_id)
 
 
-RENDER_DEFER_POLL_S = 0.05
+RENDER_DEFER_POLL_S = 0.25
+"""How often a deferred picture looks at the queue again; each look is a read transaction (looking 20 times a
+second, the waiting renders worker used 5.9 ms of CPU per design during a burst, about what the lowered
+pictures had taken: 6.2 ms; docs/BENCHMARKS.md, "Service")."""
 
 
 def defer_while_designs_wait(settings: Settings, *, poll_s: float = RENDER_DEFER_POLL_S) -> float:
