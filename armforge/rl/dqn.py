@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -375,6 +376,42 @@ class _Learner:
             self.target_net.load_state_dict(self.q_net.state_dict())
 
 
+class Updates:
+    """A vector step's gradient steps, run in a second thread while the main thread steps the environments.
+
+    Nothing in one vector step's environment steps reads what its gradient steps write (the actions are
+    chosen before either starts; finished episodes enter the replay only at the next vector step, after
+    `join`), and the gradient steps draw from the run's Generator after the actions, as they did when they
+    ran after the environment steps: the same draws in the same order, so the same tensors. torch releases
+    the GIL inside its operations, so on two cores the arithmetic of the updates overlaps the reach checks.
+    """
+
+    def __init__(self, learner: _Learner) -> None:
+        self.learner = learner
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dqn-updates")
+        self._running: Future[None] | None = None
+
+    def start(self, count: int) -> None:
+        """Begin `count` gradient steps (none when count is 0); the previous batch must have been joined."""
+        assert self._running is None, "join the previous gradient steps first"
+        if count > 0:
+            self._running = self._pool.submit(self._run, count)
+
+    def _run(self, count: int) -> None:
+        for _ in range(count):
+            self.learner.update()
+
+    def join(self) -> None:
+        """Wait for the gradient steps started last (re-raising what they raised)."""
+        running, self._running = self._running, None
+        if running is not None:
+            running.result()
+
+    def close(self) -> None:
+        self.join()
+        self._pool.shutdown()
+
+
 def _validate(policy: DQNPolicy, env: ModularArmEnv, weights: Weights) -> list[dict[str, Any]]:
     """Greedy rollouts on the five validation goals (one-goal tasks) under `weights`."""
     records = []
@@ -449,7 +486,6 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
                           fixed_weights=None if config.sample_weights else weights)
     vector = VectorEpisodes(envs, tasks, lambda e: encode(e.indices, n, slots))
     learner = _Learner(config, slots, n, rng)
-    policy = DQNPolicy(learner.q_net, cat, max_modules=slots)
     weight_mix = WeightMix()
     stats = RecentStats()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -497,7 +533,9 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
 
     timer = Timer()
     stopped = False
+    updating = Updates(learner)
     while finished < episodes:
+        updating.join()  # the last vector step's gradient steps, before anything reads the net or the replay
         while pending and finished < episodes:  # episodes that ended in the last vector step, in order
             episode = pending.pop(0)
             store(episode)
@@ -510,8 +548,9 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
                            "arrangement": [cat.modules[s.action].name for s in episode.steps],
                            "end_effector_m": episode.info.get("end_effector_m")})
             if finished % config.validate_every == 0 or finished == episodes:
-                validation = _validate(policy, env, DEFAULT_WEIGHTS)
-                policy.net.train()
+                # a policy of the net as it is now (DQNPolicy copies the weights it designs with)
+                validation = _validate(DQNPolicy(learner.q_net, cat, max_modules=slots), env, DEFAULT_WEIGHTS)
+                learner.q_net.train()
                 metrics.write({"episode": finished, "validation": validation})
             progress = Progress(
                 algorithm=ALGORITHM, episode=finished, total_episodes=episodes, mean_reward=stats.mean_reward,
@@ -536,21 +575,23 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
             q = learner.q_values(codes, np.stack([c.weights for c in conditions]),
                                  np.stack([c.goals for c in conditions]), np.stack([c.task for c in conditions]))
             q_rows = {i: row for (i, _), row in zip(learned, q, strict=True)}
-        for i, episode in active:
+        actions = []
+        for i, episode in active:  # each choice reads only its own environment's mask: all are chosen first
             valid = np.flatnonzero(vector.masks[i])
             if i not in q_rows:
-                action = int(rng.choice(valid))
+                actions.append((i, int(rng.choice(valid))))
             else:
                 values = q_rows[i][valid]
                 probs = np.exp((values - values.max()) / config.temperature(episode.index))
-                action = int(valid[rng.choice(len(valid), p=probs / probs.sum())])
+                actions.append((i, int(valid[rng.choice(len(valid), p=probs / probs.sum())])))
+        before, total_steps = total_steps, total_steps + len(active)
+        if len(learner.buffer) >= config.learning_starts:
+            updating.start(total_steps // config.train_every - before // config.train_every)
+        for i, action in actions:
             ended = vector.step(i, action, action)
             if ended is not None:
                 pending.append(ended)
-        before, total_steps = total_steps, total_steps + len(active)
-        if len(learner.buffer) >= config.learning_starts:
-            for _ in range(total_steps // config.train_every - before // config.train_every):
-                learner.update()
+    updating.close()
     checkpoint()
     metrics.close()
     checker.close()

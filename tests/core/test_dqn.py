@@ -106,6 +106,36 @@ def test_same_seed_gives_identical_weights(tmp_path: Path) -> None:
     assert not all(torch.equal(a[k], c[k]) for k in a)
 
 
+def test_gradient_steps_beside_the_environment_steps_change_nothing(tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """The gradient steps run in a second thread while the environments step (dqn.Updates); run in line
+    after the actions are chosen instead, they give the same tensors and the same episodes."""
+    from armforge.rl import dqn
+
+    threaded = _train(tmp_path / "threaded", 40, seed=3)
+
+    def inline(self: dqn.Updates, count: int) -> None:
+        for _ in range(count):
+            self.learner.update()
+
+    monkeypatch.setattr(dqn.Updates, "start", inline)
+    in_line = _train(tmp_path / "inline", 40, seed=3)
+    a, b = _weights(threaded.policy_path), _weights(in_line.policy_path)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert threaded.metrics_path.read_text() == in_line.metrics_path.read_text()
+
+
+def test_validation_during_training_designs_with_the_current_net(tmp_path: Path) -> None:
+    """The last validation is of the network the run saved (it once read weights copied at the start)."""
+    from armforge.rl.envs.modular import VALIDATION_GOALS_M
+
+    result = _train(tmp_path, 60, seed=1, validate_every=60)
+    validation = [json.loads(x)["validation"] for x in result.metrics_path.read_text().splitlines()
+                  if '"validation"' in x][-1]
+    policy = DQNPolicy.from_artifact(load_policy(result.policy_path))
+    assert [v["arrangement"] for v in validation] == [policy.greedy(g).names for g in VALIDATION_GOALS_M]
+
+
 def test_resume_continues_exactly(tmp_path: Path) -> None:
     straight = _train(tmp_path / "straight", 50, seed=5)
     _train(tmp_path / "split", 25, seed=5)
