@@ -246,16 +246,18 @@ def _baseline_fn(fn: Callable[..., Any], catalog: Catalog, weights: Weights, bud
 
 
 def _greedy_fn(designer: Any, weights: Weights) -> DesignFn:
-    from armforge.designers.facade import greedy_design
+    from armforge.designers.facade import bind_designer, greedy_design
 
     def run(goal: Task | Goal, cache: ReachCache, rng: np.random.Generator) -> tuple[Evaluation, int]:
         before = cache.ik_calls
+        # A policy conditioned on the weights and the task is bound to them, as armforge.designers.facade does.
+        bound = bind_designer(designer, cache.task(goal), weights)
         if isinstance(goal, Goal):  # one goal: its rollout, verified (as it always was)
-            arrangement = designer.greedy(list(goal.position_m), weights)
+            arrangement = bound.greedy(list(goal.position_m), weights)
             if not arrangement.is_complete:
                 raise ConfigError("the policy's greedy arm is unfinished")
             return evaluate(arrangement, goal, weights, cache=cache), cache.ik_calls - before
-        return greedy_design(designer, goal, weights, cache=cache), cache.ik_calls - before
+        return greedy_design(bound, goal, weights, cache=cache), cache.ik_calls - before
     return run
 
 
@@ -267,10 +269,12 @@ def _peer_fn(peer: Any, weights: Weights) -> DesignFn:
 
 
 def _beam_fn(designer: Any, weights: Weights) -> DesignFn:
+    from armforge.designers.facade import bind_designer
     from armforge.designers.policy_search import policy_search
 
     def run(goal: Task | Goal, cache: ReachCache, rng: np.random.Generator) -> tuple[Evaluation, int]:
-        result = policy_search(designer, goal, weights, cache=cache)
+        bound: Any = bind_designer(designer, cache.task(goal), weights)  # as armforge.designers.facade does
+        result = policy_search(bound, goal, weights, cache=cache)
         return result.evaluation, result.ik_calls
     return run
 
