@@ -119,6 +119,12 @@ class BeamConfig:
     tasks met from 0.80 / 0.90 / 1.00 to 0.90 / 1.00 / 1.00 (tool-down / pick-place / obstacle)."""
     task_fits_after_success: int = 14
     """For such a task, fits still tried once an arm meeting every goal is verified (cheaper ones only)."""
+    bound_fewer_joints: int = 1
+    """With a guide conditioned on the task (bound to it), a task with a tool axis or an orientation puts
+    arms with this many joints fewer than `min_joints` first (its reach estimate knows the axis). Measured
+    on the validation suites (50 tasks each): tool-down and pick-place both 50 met either way, mean F 0.681
+    -> 0.747 and 0.673 -> 0.711, median CPU 142 -> 106 ms and 259 -> 216 ms; with the unconditioned guide
+    one joint fewer had lost tasks (0.90 -> 0.70 and 1.00 -> 0.82 met), so it stays 0 for other policies."""
     task_max_ik_calls: int = 100
     """`max_ik_calls` (per goal) for a task with several goals or an orientation requirement. Measured on
     the validation suites (50 tasks each) with the conditioned guide: 60 met 50 / 50 / 48 tasks (tool-down /
@@ -128,8 +134,8 @@ class BeamConfig:
     def __post_init__(self) -> None:
         if self.width < 1 or self.max_checks < 1 or self.max_ik_calls < 1 or self.task_max_ik_calls < 1:
             raise ConfigError("beam width, max_checks, max_ik_calls and task_max_ik_calls must be at least 1")
-        if self.max_fits < 0:
-            raise ConfigError("max_fits must not be negative")
+        if self.max_fits < 0 or self.bound_fewer_joints < 0:
+            raise ConfigError("max_fits and bound_fewer_joints must not be negative")
 
 
 @dataclass
@@ -403,7 +409,8 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
 
     greedy_arms: list[Arrangement] = []
     beams: list[Arrangement] = []
-    if _bound_to_task(policy):
+    bound_to_task = _bound_to_task(policy)
+    if bound_to_task:
         # A policy bound to the task and the weights (it reads neither the goal argument nor a wrist
         # point): one beam and one greedy rollout for the whole task; its greedy arm is the greedy designer's.
         bound: Any = policy
@@ -442,6 +449,8 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
 
     simple = n_goals == 1 and task.position_only
     needed = min_joints(task)
+    if bound_to_task and not task.position_only:
+        needed -= config.bound_fewer_joints
 
     def rank(a: Arrangement) -> tuple[float, ...]:
         # Fitted proposals are screened by their fit (no IK); discrete ones by the learned reach estimate.
