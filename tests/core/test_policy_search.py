@@ -151,3 +151,23 @@ def test_an_actuator_too_weak_for_the_pose_is_replaced_by_its_cheapest_strong_en
         assert 1.0 < held < 4.0 and stronger.names == ["X5-1", "X5-light-right", "X5-4", "X5-link-0.5", "gripper"]
         assert cache.check(stronger, task).reached
         assert stronger_twins(stronger, cache.check(stronger, task), task, Weights()) is None
+
+
+def test_a_task_bound_guide_is_asked_once_and_expects_one_joint_fewer_for_a_tool_axis() -> None:
+    from armforge.designers import resolve_policy
+    from armforge.designers.facade import bind_designer, load_designer
+    from armforge.designers.policy_search import BeamConfig, _bound_to_task
+    from armforge.errors import ConfigError
+    from armforge.task import Task
+
+    task = Task.parse({"goals": [{"position": [0.3, 0.1, 0.1], "tool_axis": [0, 0, -1], "axis_tolerance_deg": 10}]})
+    shipped, _ = load_designer(resolve_policy("hebi-x-dqn")[1])
+    legacy, _ = load_designer(resolve_policy("paper-mini-dqn")[1])
+    assert _bound_to_task(bind_designer(shipped, task, Weights()))  # the conditioned hebi-x guide
+    assert not _bound_to_task(shipped) and not _bound_to_task(bind_designer(legacy, task, Weights()))
+    with pytest.raises(ConfigError, match="bound_fewer_joints"):
+        BeamConfig(bound_fewer_joints=-1)
+    # Tool down on a table: the search with the bound guide returns a verified three-joint arm (the
+    # proven optima of the suites' tool-down tasks have three joints; four were tried first before).
+    found = design(task, Weights())
+    assert found.reached and found.evaluation.arrangement.n_joints == 3
