@@ -130,6 +130,13 @@ class BeamConfig:
     the validation suites (50 tasks each) with the conditioned guide: 60 met 50 / 50 / 48 tasks (tool-down /
     pick-place / obstacle), mean F 0.677 / 0.669 / 0.721; 100 met 50 / 50 / 49, F 0.681 / 0.673 / 0.727, at
     the same median CPU time per design."""
+    bracket_links: bool = True
+    """For a task of several position goals on a catalog with a continuous link, also propose every derived arm
+    with one bracket replaced by a link to be fitted (`proposals`): on the obstacle suite the proven
+    optima are often actuator-link-actuator arms that no shortened proposal has. Measured on the validation
+    suites (50 tasks each, alternated in one process): obstacle 49 -> 50 met, mean F 0.727 -> 0.750,
+    median CPU +8 %; for tool-axis tasks it lowered pick-place's F (0.711 -> 0.708), so those keep the
+    brackets only."""
 
     def __post_init__(self) -> None:
         if self.width < 1 or self.max_checks < 1 or self.max_ik_calls < 1 or self.task_max_ik_calls < 1:
@@ -252,13 +259,17 @@ def _wrist_brackets(catalog: Catalog, weights: Weights) -> list[int]:
 
 def proposals(candidates: list[Arrangement], weights: Weights, *, shorten: bool,
               cheapest_equivalents: bool, max_modules: int, lighter_variants: bool = False,
-              wrists: bool = False) -> list[Arrangement]:
+              wrists: bool = False, bracket_links: bool = False) -> list[Arrangement]:
     """The arms derived from `candidates` (see the module docstring), deduplicated, in first-met order.
 
     wrists: also finish every prefix (and the whole arm before its end-effector) with a bracket and the
     end-effector, one per way a bracket turns (`_wrist_brackets`): a tool axis across the last joint's
     axis, which a goal with a tool axis or an orientation often needs and a position-trained policy
-    rarely proposes."""
+    rarely proposes.
+
+    bracket_links (with lighter_variants, on a catalog with a continuous link): also every derived arm with
+    one of its brackets replaced by a link (the cheapest preset, refitted): a fitted link's twist turns
+    the next joint's axis where a bracket would, often lighter."""
     if not candidates:
         return []
     catalog = candidates[0].catalog
@@ -277,10 +288,24 @@ def proposals(candidates: list[Arrangement], weights: Weights, *, shorten: bool,
     lighter = _lighter_same_turn(catalog, weights) if lighter_variants else {}
     brackets = _wrist_brackets(catalog, weights) if wrists else []
 
+    presets = [k for k in links if not catalog.modules[k].variables]
+    link_for_bracket = min(presets, key=lambda k: (module_cost(catalog.modules[k], weights), k)) \
+        if lighter and presets and bracket_links else None
+
+    def valid(slots: list[Slot]) -> bool:
+        indices = [s.index for s in slots]
+        return all(allowed_next(catalog, indices[:k], max_modules)[indices[k]] for k in range(len(indices)))
+
     def add_all(slots: list[Slot]) -> None:
         add(slots)
         if lighter:
             add([Slot(lighter.get(s.index, s.index), s.values) for s in slots])
+        if link_for_bracket is not None:  # a bracket's turn replaced by a fitted link's twist
+            for k, slot in enumerate(slots):
+                if catalog.modules[slot.index].group == "bracket":
+                    swapped = [*slots[:k], Slot(link_for_bracket), *slots[k + 1:]]
+                    if valid(swapped):
+                        add(swapped)
 
     for arm in candidates:
         add_all(list(arm.slots))
@@ -441,7 +466,8 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
         return _screened_uniform_cost(policy, task, weights, cache=cache, config=config, greedy_arms=greedy_arms,
                                       candidates=len(ranked), start=start)
     derived = proposals(ranked, weights, shorten=config.shorten, cheapest_equivalents=config.cheapest_equivalents,
-                        max_modules=max_modules, lighter_variants=continuous, wrists=not task.position_only)
+                        max_modules=max_modules, lighter_variants=continuous, wrists=not task.position_only,
+                        bracket_links=config.bracket_links and task.position_only and n_goals > 1)
     estimates = dict(zip((a.slots for a in derived), task_predicted_reach(policy, derived, goal_lists), strict=True))
 
     def reach_estimate(a: Arrangement) -> float:
@@ -495,8 +521,8 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
                 continue
             if not simple and best is not None and fits - fits_at_success >= config.task_fits_after_success:
                 break
-            fits += 1
             free = continuous and any(m.group == "link" for m in arrangement.modules)
+            fits += 1
             fitted = fit_task(arrangement, task, rng=rng, config=fit_config, free_links=free)
             screen_ik += fitted.starts
             if fitted.arrangement is None:

@@ -65,6 +65,20 @@ def test_proposals_are_valid_shorter_and_cheapest_equivalent() -> None:
     assert any(len(n) < len(long_arm) for n in names)
 
 
+def test_bracket_links_propose_actuator_link_actuator_arms() -> None:
+    arm = Arrangement.from_names(HEBI, ["X5-1", "X5-light-left", "X5-1", "X5-link-0.25", "gripper"])
+    plain = [a.names for a in proposals([arm], Weights(), shorten=False, cheapest_equivalents=True,
+                                        max_modules=10, lighter_variants=True)]
+    derived = proposals([arm], Weights(), shorten=False, cheapest_equivalents=True, max_modules=10,
+                        lighter_variants=True, bracket_links=True)
+    for a in derived:
+        a.validate()
+    names = [a.names for a in derived]
+    swapped = ["X5-1", "X5-link-0.25", "X5-1", "X5-link-0.25", "gripper"]
+    assert swapped in names and swapped not in plain
+    assert all(n in names for n in plain)
+
+
 def test_search_mode_is_data_and_never_worse_than_greedy() -> None:
     goal = [-0.38, 0.17, 0.32]
     greedy = design(goal, policy=PolicySpec("hebi-x-dqn", "greedy"))
