@@ -135,20 +135,7 @@ def fit_links(topology: Arrangement, goal: np.ndarray, *, tolerance_m: float, rn
             break  # a reaching fit: the penalty already made it short; more starts rarely pay
     if best is None:
         return FitResult(None, best_error, evaluations, starts)
-    if link_index is None:
-        return FitResult(topology, best[1], evaluations, starts)
-    x = best[2]
-    slots: list[Slot] = []
-    link = 0
-    for module, slot in zip(topology.modules, topology.slots, strict=True):
-        if module.group == "link":
-            e = float(np.clip(x[nj + 2 * link], e_low, e_high))
-            t = float(np.clip(x[nj + 2 * link + 1], t_low, t_high)) % _TWO_PI
-            slots.append(Slot(link_index, (e, t)))
-            link += 1
-        else:
-            slots.append(slot)
-    return FitResult(Arrangement(catalog, tuple(slots)), best[1], evaluations, starts)
+    return _fitted(topology, link_index, best[2][nj:], best[1], evaluations, starts)
 
 
 def fit_task(topology: Arrangement, task: Task, *, rng: np.random.Generator, config: FitConfig | None = None,
@@ -254,20 +241,30 @@ def fit_task(topology: Arrangement, task: Task, *, rng: np.random.Generator, con
             break
     if best is None:
         return FitResult(None, best_error, evaluations, starts)
+    return _fitted(topology, link_index, best[2][ng * nj:], best[1], evaluations, starts)
+
+
+def _fitted(topology: Arrangement, link_index: int | None, links: np.ndarray, error_m: float, evaluations: int,
+            starts: int) -> FitResult:
+    """The FitResult of a reaching fit: `topology` itself when only joint angles were solved for
+    (`link_index` None), else `topology` with each link slot set to its fitted (extension, twist) from
+    `links` (the fit's variables after the joint angles, a pair per link in order), clipped to the link's
+    bounds and the twist wrapped to [0, 2 pi)."""
     if link_index is None:
-        return FitResult(topology, best[1], evaluations, starts)
-    x = best[2]
+        return FitResult(topology, error_m, evaluations, starts)
+    catalog = topology.catalog
+    (e_low, e_high), (t_low, t_high) = catalog.modules[link_index].variable_bounds
     slots: list[Slot] = []
     link = 0
     for module, slot in zip(topology.modules, topology.slots, strict=True):
         if module.group == "link":
-            e = float(np.clip(x[ng * nj + 2 * link], e_low, e_high))
-            t = float(np.clip(x[ng * nj + 2 * link + 1], t_low, t_high)) % _TWO_PI
+            e = float(np.clip(links[2 * link], e_low, e_high))
+            t = float(np.clip(links[2 * link + 1], t_low, t_high)) % _TWO_PI
             slots.append(Slot(link_index, (e, t)))
             link += 1
         else:
             slots.append(slot)
-    return FitResult(Arrangement(catalog, tuple(slots)), best[1], evaluations, starts)
+    return FitResult(Arrangement(catalog, tuple(slots)), error_m, evaluations, starts)
 
 
 GoalSpec = tuple[list[float], tuple[int, ...], list[list[float]], float]
