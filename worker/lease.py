@@ -12,6 +12,7 @@ import logging
 import os
 import socket
 import threading
+import time
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -86,29 +87,84 @@ def finish(settings: Settings, model: JobModel, job_id: int, owner: str, status:
 
 
 class Heartbeat:
-    """A thread refreshing the lease every `interval_s`; `lost` is set once the lease is gone."""
+    """A lease kept fresh every `interval_s` by the process's one heartbeat thread; `lost` is set once the
+    lease is gone.
+
+    Every lease of a process shares one daemon thread (`_Beater`), started on first use in that process (a
+    forked pool child starts its own), so a design does not start and join a thread of its own (that cost
+    ~1 ms of the pool child's time a design: docs/BENCHMARKS.md, "Service").
+    """
 
     def __init__(self, settings: Settings, model: JobModel, job_id: int, owner: str) -> None:
         self.settings, self.model, self.job_id, self.owner = settings, model, job_id, owner
         self.lost = threading.Event()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"heartbeat-{job_id}", daemon=True)
+        self.due = 0.0
 
-    def _run(self) -> None:
-        while not self._stop.wait(self.settings.heartbeat_interval_s):
-            try:
-                if not fenced_update(self.settings, self.model, self.job_id, self.owner, heartbeat_at=utcnow()):
-                    self.lost.set()
-                    return
-            except Exception:  # a transient database error: try again next beat
-                log.warning("heartbeat for %s %s failed", self.model.__tablename__, self.job_id, exc_info=True)
+    def beat(self) -> None:
+        """Refresh the lease once (from the heartbeat thread); a lost lease sets `lost`."""
+        try:
+            if not fenced_update(self.settings, self.model, self.job_id, self.owner, heartbeat_at=utcnow()):
+                self.lost.set()
+        except Exception:  # a transient database error: try again next beat
+            log.warning("heartbeat for %s %s failed", self.model.__tablename__, self.job_id, exc_info=True)
 
     def start(self) -> None:
-        self._thread.start()
+        _beater().add(self)
 
     def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
+        """No beat is scheduled after this returns (one already under way is fenced by the lease like any write)."""
+        _beater().remove(self)
+
+
+class _Beater:
+    """The one thread of a process that refreshes its leases, each on its own schedule."""
+
+    def __init__(self) -> None:
+        self.pid = os.getpid()
+        self._wake = threading.Condition()
+        self._beats: set[Heartbeat] = set()
+        self._thread = threading.Thread(target=self._run, name="heartbeats", daemon=True)
+        self._thread.start()
+
+    def add(self, beat: Heartbeat) -> None:
+        with self._wake:
+            beat.due = time.monotonic() + beat.settings.heartbeat_interval_s
+            self._beats.add(beat)
+            self._wake.notify()
+
+    def remove(self, beat: Heartbeat) -> None:
+        with self._wake:
+            self._beats.discard(beat)
+
+    def _run(self) -> None:
+        while True:
+            with self._wake:
+                now = time.monotonic()
+                due = [beat for beat in self._beats if beat.due <= now]
+                if not due:
+                    self._wake.wait(min((beat.due for beat in self._beats), default=now + 60) - now)
+                    continue
+                for beat in due:
+                    beat.due = now + beat.settings.heartbeat_interval_s
+            for beat in due:
+                with self._wake:
+                    if beat not in self._beats:  # stopped meanwhile
+                        continue
+                beat.beat()
+                if beat.lost.is_set():
+                    self.remove(beat)
+
+
+_beaters: list[_Beater] = []
+_beaters_lock = threading.Lock()
+
+
+def _beater() -> _Beater:
+    """This process's heartbeat thread (a fresh one in a forked child: threads do not survive a fork)."""
+    with _beaters_lock:
+        if not _beaters or _beaters[0].pid != os.getpid():
+            _beaters[:] = [_Beater()]
+        return _beaters[0]
 
 
 @contextmanager

@@ -74,9 +74,24 @@ def artifact_path(*, session: Session, sha256: str, cache_dir: Path) -> Path:
     """
     _check_digest(sha256)
     path = cache_dir / f"{sha256}.pt"
-    if path.exists() and hashlib.sha256(path.read_bytes()).hexdigest() == sha256:
+    try:
+        stat = path.stat()
+    except FileNotFoundError:
+        return fetch_artifact(session=session, sha256=sha256, dest=path)
+    key = (stat.st_ino, stat.st_size, stat.st_mtime_ns, stat.st_ctime_ns)
+    if _verified.get(path) == key:
         return path
+    if hashlib.sha256(path.read_bytes()).hexdigest() == sha256:
+        _verified[path] = key
+        return path
+    _verified.pop(path, None)
     return fetch_artifact(session=session, sha256=sha256, dest=path)
+
+
+_verified: dict[Path, tuple[int, int, int, int]] = {}
+"""Cached artifact files whose digest was checked, with their (inode, size, mtime, ctime) then: a file
+rewritten in place or replaced changes its ctime or inode, so it is hashed again (hashing one on every
+design cost ~0.4 ms of the design worker's time: docs/BENCHMARKS.md, "Service")."""
 
 
 def drop_artifact_if_unused(*, session: Session, sha256: str) -> bool:

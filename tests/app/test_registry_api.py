@@ -149,6 +149,9 @@ def test_artifacts_are_content_addressed_and_verified(tmp_path: Path, client: Te
         assert path.read_bytes() == b"weights" and path.parent == tmp_path
         path.write_bytes(b"tampered cache")  # a bad cached copy is replaced from the store
         assert artifact_path(session=session, sha256=digest, cache_dir=tmp_path).read_bytes() == b"weights"
+        assert artifact_path(session=session, sha256=digest, cache_dir=tmp_path) == path  # verified: remembered
+        path.write_bytes(b"weightz")  # the same size, rewritten in place after it was verified: hashed again
+        assert artifact_path(session=session, sha256=digest, cache_dir=tmp_path).read_bytes() == b"weights"
         session.execute(update(Artifact).values(data=b"tampered store"))
         path.unlink()
         with pytest.raises(ArtifactCorrupt, match="sha256"):
