@@ -179,3 +179,9 @@ def allowed_next(catalog: Catalog, arrangement: Arrangement | Sequence[int],
     mask = catalog.accepting(offered)
     mask &= catalog.finish_steps <= limit - len(indices) - 1
     return mask
+
+
+def follows_rules(catalog: Catalog, indices: Sequence[int], max_modules: int | None = None) -> bool:
+    """True when every module of the sequence of catalog indices may follow the ones before it
+    (`allowed_next` at each prefix, with the same `max_modules`)."""
+    return all(allowed_next(catalog, indices[:k], max_modules)[i] for k, i in enumerate(indices))

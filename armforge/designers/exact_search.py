@@ -59,7 +59,7 @@ from typing import Any
 import cma
 import numpy as np
 
-from armforge.arrangement import Arrangement, Slot, allowed_next
+from armforge.arrangement import Arrangement, Slot, allowed_next, follows_rules
 from armforge.catalog import Catalog, Module
 from armforge.errors import ConfigError
 from armforge.goal import Goal
@@ -335,7 +335,7 @@ def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT
             if missed.position_reached and node.indices not in queued_variants:
                 # Within tolerance but in no feasible pose: a heavier, stronger twin may hold it.
                 for variant in twin_variants(node.indices, dearer):
-                    if variant in queued_variants or not _valid(catalog, variant):
+                    if variant in queued_variants or not follows_rules(catalog, variant):
                         continue
                     queued_variants.add(variant)
                     heapq.heappush(queue, (sum(costs[i] for i in variant), variant, node.renamed(variant)))
@@ -401,11 +401,6 @@ def _axis_excluded(arrangement: Arrangement, goals: Sequence[Goal], tolerance_m:
     joint_slots = [i for i, m in enumerate(arrangement.modules) if m.is_actuator]
     return any(cone_excluded(world, joint_slots, g) or wrist_excluded(world, joint_slots, g, tolerance_m)
                for g in goals)
-
-
-def _valid(catalog: Catalog, indices: Sequence[int]) -> bool:
-    """True when the connection rules allow this sequence of modules."""
-    return all(allowed_next(catalog, indices[:k])[i] for k, i in enumerate(indices))
 
 
 def _cheapest(catalog: Catalog, costs: list[float], usable: np.ndarray) -> Arrangement:

@@ -54,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-from armforge.arrangement import Arrangement, Slot, allowed_next
+from armforge.arrangement import Arrangement, Slot, allowed_next, follows_rules
 from armforge.catalog import Catalog, link_mass_kg
 from armforge.designers.exact_search import ExactConfig, cheapest_twins, exact_search, module_cost, twins
 from armforge.designers.link_fit import FitConfig, fit_task
@@ -292,10 +292,6 @@ def proposals(candidates: list[Arrangement], weights: Weights, *, shorten: bool,
     link_for_bracket = min(presets, key=lambda k: (module_cost(catalog.modules[k], weights), k)) \
         if lighter and presets and bracket_links else None
 
-    def valid(slots: list[Slot]) -> bool:
-        indices = [s.index for s in slots]
-        return all(allowed_next(catalog, indices[:k], max_modules)[indices[k]] for k in range(len(indices)))
-
     def add_all(slots: list[Slot]) -> None:
         add(slots)
         if lighter:
@@ -304,7 +300,7 @@ def proposals(candidates: list[Arrangement], weights: Weights, *, shorten: bool,
             for k, slot in enumerate(slots):
                 if catalog.modules[slot.index].group == "bracket":
                     swapped = [*slots[:k], Slot(link_for_bracket), *slots[k + 1:]]
-                    if valid(swapped):
+                    if follows_rules(catalog, [s.index for s in swapped], max_modules):
                         add(swapped)
 
     for arm in candidates:
