@@ -119,6 +119,11 @@ class BeamConfig:
     tasks met from 0.80 / 0.90 / 1.00 to 0.90 / 1.00 / 1.00 (tool-down / pick-place / obstacle)."""
     task_fits_after_success: int = 14
     """For such a task, fits still tried once an arm meeting every goal is verified (cheaper ones only)."""
+    bracket_fits_after_success: int = 20
+    """`task_fits_after_success` for a task whose proposals include the bracket-to-link swaps of `bracket_links`
+    (several position goals): more of those swaps are fitted once an arm is verified. Measured on the
+    validation obstacle suite (100 tasks, alternated in one process): 100 met either way, mean F 0.7449 (14)
+    -> 0.7590 (20) -> 0.7602 (24), median CPU per design 200 -> 205 -> 222 ms; the other suites never use it."""
     bound_fewer_joints: int = 1
     """With a guide conditioned on the task (bound to it), a task with a tool axis or an orientation puts
     arms with this many joints fewer than `min_joints` first (its reach estimate knows the axis). Measured
@@ -141,8 +146,9 @@ class BeamConfig:
     def __post_init__(self) -> None:
         if self.width < 1 or self.max_checks < 1 or self.max_ik_calls < 1 or self.task_max_ik_calls < 1:
             raise ConfigError("beam width, max_checks, max_ik_calls and task_max_ik_calls must be at least 1")
-        if self.max_fits < 0 or self.bound_fewer_joints < 0:
-            raise ConfigError("max_fits and bound_fewer_joints must not be negative")
+        if self.max_fits < 0 or self.bound_fewer_joints < 0 or self.task_fits_after_success < 0 \
+                or self.bracket_fits_after_success < 0:
+            raise ConfigError("max_fits, bound_fewer_joints and the fits after success must not be negative")
 
 
 @dataclass
@@ -461,9 +467,10 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
     if config.screened_uniform_cost and catalog.continuous_link is None:
         return _screened_uniform_cost(policy, task, weights, cache=cache, config=config, greedy_arms=greedy_arms,
                                       candidates=len(ranked), start=start)
+    bracket_links = config.bracket_links and task.position_only and n_goals > 1
     derived = proposals(ranked, weights, shorten=config.shorten, cheapest_equivalents=config.cheapest_equivalents,
                         max_modules=max_modules, lighter_variants=continuous, wrists=not task.position_only,
-                        bracket_links=config.bracket_links and task.position_only and n_goals > 1)
+                        bracket_links=bracket_links)
     estimates = dict(zip((a.slots for a in derived), task_predicted_reach(policy, derived, goal_lists), strict=True))
 
     def reach_estimate(a: Arrangement) -> float:
@@ -496,6 +503,8 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
     checks = fits = screen_ik = fits_at_success = 0
     max_ik = (config.max_ik_calls if simple else config.task_max_ik_calls) * n_goals
     fit_config, max_fits = (config.fit, config.max_fits) if simple else (config.task_fit, config.task_max_fits)
+    fits_after_success = config.bracket_fits_after_success if bracket_links and continuous \
+        else config.task_fits_after_success
     for arrangement in order:
         if best is not None and 1.0 - lower_bound_cost(arrangement, weights, continuous) <= best[0] + 1e-12:
             continue  # cannot beat the best verified arm
@@ -515,7 +524,7 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
                 continue
             if fits >= max_fits:
                 continue
-            if not simple and best is not None and fits - fits_at_success >= config.task_fits_after_success:
+            if not simple and best is not None and fits - fits_at_success >= fits_after_success:
                 break
             free = continuous and any(m.group == "link" for m in arrangement.modules)
             fits += 1

@@ -185,3 +185,17 @@ def test_a_task_bound_guide_is_asked_once_and_expects_one_joint_fewer_for_a_tool
     # proven optima of the suites' tool-down tasks have three joints; four were tried first before).
     found = design(task, Weights())
     assert found.reached and found.evaluation.arrangement.n_joints == 3
+
+
+def test_more_bracket_swaps_are_fitted_after_a_first_success_on_a_multi_goal_task() -> None:
+    # Validation obstacle task 3: with 14 fits after the first verified arm (the tool-axis tasks' setting)
+    # the search kept a 5-joint arm (F 0.577); the bracket-to-link swaps fitted with 20 find a 3-joint one.
+    from armforge.designers.policy_search import BeamConfig
+    from armforge.errors import ConfigError
+    from armforge.experiments.suites import generate, stream_seed
+
+    task = generate("obstacle", stream_seed("validation"), 4)[3].task
+    found = design(task, Weights())
+    assert found.reached and found.evaluation.arrangement.n_joints <= 3 and found.evaluation.objective > 0.7
+    with pytest.raises(ConfigError, match="fits after success"):
+        BeamConfig(bracket_fits_after_success=-1)
