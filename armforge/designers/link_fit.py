@@ -95,22 +95,23 @@ def fit_links(topology: Arrangement, goal: np.ndarray, *, tolerance_m: float, rn
     evaluations = 0
 
     tx, ty, tz = (float(v) for v in target)
+    compiled = chain.compiled()
+    pose, pose_jacobian = compiled.pose, compiled.pose_jacobian
 
     def residual(x: np.ndarray) -> np.ndarray:
         nonlocal evaluations
         evaluations += 1
-        pos = chain.pose_floats(x)[0]
-        return np.concatenate([np.array([pos[0] - tx, pos[1] - ty, pos[2] - tz]), penalty * x[nj::2][:nl]])
+        values = x.tolist()
+        pos = pose(values)[0]
+        return np.array([pos[0] - tx, pos[1] - ty, pos[2] - tz, *[penalty * e for e in values[nj::2]]])
 
-    penalty_rows = np.zeros((nl, nj + 2 * nl))
-    penalty_rows[np.arange(nl), nj + 2 * np.arange(nl)] = penalty
     width = nj + 2 * nl
+    penalty_rows = [[penalty if c == nj + 2 * k else 0.0 for c in range(width)] for k in range(nl)]
 
     def jacobian(x: np.ndarray) -> np.ndarray:
         nonlocal evaluations
         evaluations += 1
-        pos, rot, turns = chain.pose_floats(x, jacobian=True)
-        return np.vstack([np.array(Chain.jacobian_floats(width, pos, rot, turns)), penalty_rows])
+        return np.array(pose_jacobian(x.tolist())[2] + penalty_rows)
 
     best: tuple[float, float, np.ndarray] | None = None  # (total extension m, error m, x)
     best_error = math.inf
@@ -178,36 +179,41 @@ def fit_task(topology: Arrangement, task: Task, *, rng: np.random.Generator, con
     def goal_x(x: np.ndarray, k: int) -> list[float]:
         return x[k * nj:(k + 1) * nj].tolist() + x[ng * nj:].tolist()
 
+    # Per goal: its slice of x, the chain's generated pose and Jacobian (with the goal's axis rows).
+    compiled = [(k * nj, (k + 1) * nj, chain.compiled(spec[1])) for k, spec in enumerate(specs)]
+    pose = chain.compiled().pose
+
     def residual(x: np.ndarray) -> np.ndarray:
         nonlocal evaluations
         evaluations += 1
+        values = x.tolist()
+        links = values[ng * nj:]
         out: list[float] = []
-        for k, (target, columns, wanted, scale) in enumerate(specs):
-            pos, rot, _ = chain.pose_floats(goal_x(x, k))
+        for (start, stop, _), (target, columns, wanted, scale) in zip(compiled, specs, strict=True):
+            pos, rot = pose(values[start:stop] + links)
             out += [pos[0] - target[0], pos[1] - target[1], pos[2] - target[2]]
             for c, w in zip(columns, wanted, strict=True):
                 out += [(rot[c] - w[0]) * scale, (rot[3 + c] - w[1]) * scale, (rot[6 + c] - w[2]) * scale]
-        return np.concatenate([np.array(out), penalty * x[ng * nj::2][:nl]])
+        out += [penalty * e for e in links[::2]]
+        return np.array(out)
 
-    penalty_rows = np.zeros((nl, width))
-    penalty_rows[np.arange(nl), ng * nj + 2 * np.arange(nl)] = penalty
-    row_count = sum(3 + 3 * len(spec[1]) for spec in specs)
+    penalty_rows = [[penalty if c == ng * nj + 2 * k else 0.0 for c in range(width)] for k in range(nl)]
 
     def jacobian(x: np.ndarray) -> np.ndarray:
+        # Each goal's rows: zeros but for its own joint angles' columns and the shared links' (the axis
+        # rows scaled as in the residual), then the penalty rows.
         nonlocal evaluations
         evaluations += 1
-        jac = np.zeros((row_count + nl, width))
-        row = 0
-        for k, (_, columns, _, scale) in enumerate(specs):
-            pos, rot, turns = chain.pose_floats(goal_x(x, k), jacobian=True)
-            block = np.array(Chain.jacobian_floats(nj + 2 * nl, pos, rot, turns, columns))
-            block[3:] *= scale
-            height = len(block)
-            jac[row:row + height, k * nj:(k + 1) * nj] = block[:, :nj]
-            jac[row:row + height, ng * nj:] = block[:, nj:]
-            row += height
-        jac[row:] = penalty_rows
-        return jac
+        values = x.tolist()
+        links = values[ng * nj:]
+        rows: list[list[float]] = []
+        for (start, stop, fast), (_, _, _, scale) in zip(compiled, specs, strict=True):
+            before, after = [0.0] * start, [0.0] * (ng * nj - stop)
+            for i, row in enumerate(fast.pose_jacobian(values[start:stop] + links)[2]):
+                if i >= 3:
+                    row = [v * scale for v in row]
+                rows.append(before + row[:nj] + after + row[nj:])
+        return np.array(rows + penalty_rows)
 
     def errors(x: np.ndarray) -> tuple[float, bool]:
         """(largest position error m, every goal within accept_fraction of its tolerances)."""

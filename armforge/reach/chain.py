@@ -12,7 +12,8 @@ orientation stage (armforge/reach/orientation.py); never the judge of a reach (P
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -96,6 +97,15 @@ class Chain:
         self._steps = steps
         self._fast_steps = [(kind, tuple(float(v) for v in r.ravel()), tuple(float(v) for v in p))
                             for kind, r, p in steps]
+        self._compiled: dict[tuple[int, ...], CompiledPose] = {}
+
+    def compiled(self, columns: tuple[int, ...] = ()) -> CompiledPose:
+        """`pose_floats` and `jacobian_floats` of this chain as generated straight-line Python (`CompiledPose`),
+        with the Jacobian's axis rows for the tool-frame `columns`; made once per chain and columns."""
+        found = self._compiled.get(columns)
+        if found is None:
+            found = self._compiled[columns] = CompiledPose(self.n_joints, self._fast_steps, columns)
+        return found
 
     def tip(self, x: np.ndarray) -> np.ndarray:
         """Tool position (3,) in m for x = (joint angles rad..., then (extension m, twist rad) per link)."""
@@ -256,6 +266,240 @@ class Chain:
             if angular:
                 ang[:, column] += axis
         return pos, rot, jac, ang
+
+
+_FACTORY_ENTRIES = 4096
+_FACTORIES: dict[tuple[object, ...], Callable[..., Any]] = {}
+
+Steps = list[tuple[int, tuple[float, ...], tuple[float, ...]]]
+"""A chain's `_fast_steps`: (kind, rotation as 9 floats row-major, translation as 3 floats) per step."""
+
+
+class CompiledPose:
+    """A chain's `pose_floats` (and `jacobian_floats` for fixed tool-frame `columns`) as generated
+    straight-line Python: the same floating-point operations in the same order, with every product with a
+    zero of the chain's frames, or sum with such a zero, left out, a product with 1 or -1 written as the
+    number itself, and products of the chain's own constants computed once per chain. The numbers are
+    those of `pose_floats` / `jacobian_floats` bit for bit, except that a result that is exactly zero may
+    differ in its sign (tests/core/test_reach_chain.py).
+
+    Why generated code: the fits and the orientation stage evaluate one chain thousands of times per
+    design, and in plain Python most of a pass was the loop, the unpacking of each step's 9 + 3 numbers and
+    the products with the zeros and ones of the brackets' and actuators' frames. The code is generated and
+    compiled once per chain shape (which constants are 0, 1, -1 or other: `exec`, as the standard library's
+    dataclasses and namedtuple make functions) and given each chain's constants as closure variables.
+
+    `pose(x)`: ([x, y, z] m, rotation as 9 floats row-major) for x = a list of floats laid out as the
+    chain's variables. `pose_jacobian(x)`: the same and the Jacobian rows of `jacobian_floats` (lists).
+    """
+
+    def __init__(self, n_joints: int, steps: Steps, columns: tuple[int, ...]) -> None:
+        self.columns = columns
+        shape, constants = _shape(steps)
+        self.pose: Callable[[Sequence[float]], tuple[list[float], list[float]]] = \
+            _factory(n_joints, shape, (), False)(*constants)
+        self.pose_jacobian: Callable[[Sequence[float]], tuple[list[float], list[float], list[list[float]]]] = \
+            _factory(n_joints, shape, columns, True)(*constants)
+
+
+def _shape(steps: Steps) -> tuple[tuple[tuple[int, str], ...], list[float]]:
+    """(per step: its kind and each of its 12 constants as 'z' (zero), '1', 'm' (-1) or 'k' (other); the
+    'k' constants in order)."""
+    shape = []
+    constants = []
+    for kind, rotation, translation in steps:
+        code = []
+        for v in (*rotation, *translation):
+            if v == 0.0:
+                code.append("z")
+            elif v == 1.0:
+                code.append("1")
+            elif v == -1.0:
+                code.append("m")
+            else:
+                code.append("k")
+                constants.append(v)
+        shape.append((kind, "".join(code)))
+    return tuple(shape), constants
+
+
+def _factory(n_joints: int, shape: tuple[tuple[int, str], ...], columns: tuple[int, ...],
+             jacobian: bool) -> Callable[..., Any]:
+    key = (n_joints, shape, columns, jacobian)
+    found = _FACTORIES.get(key)
+    if found is None:
+        namespace: dict[str, Any] = {"_cos": math.cos, "_sin": math.sin}
+        exec(_factory_source(n_joints, shape, columns, jacobian=jacobian), namespace)  # noqa: S102
+        if len(_FACTORIES) >= _FACTORY_ENTRIES:
+            _FACTORIES.clear()
+        found = _FACTORIES[key] = namespace["factory"]
+    return found
+
+
+class _Const(str):
+    """An expression of the chain's constants only: computed once per chain, in the factory."""
+
+
+_Value = float | str | None
+"""A value while generating code: None is a zero (of either sign), a float a literal (1, -1 or a fixed number
+of the geometry), a `_Const` an expression of the chain's constants, any other str an expression of the
+generated function's variables."""
+
+
+def _text(v: _Value) -> str:
+    if v is None:
+        return "0.0"
+    if isinstance(v, float):
+        return f"({v!r})"
+    return v
+
+
+def _neg(a: _Value) -> _Value:
+    if a is None:
+        return None
+    if isinstance(a, float):
+        return -a
+    return _Const(f"(-{a})") if isinstance(a, _Const) else f"(-{a})"
+
+
+def _binary(a: _Value, op: str, b: _Value) -> _Value:
+    if isinstance(a, float) and isinstance(b, float):
+        v = a * b if op == "*" else a + b if op == "+" else a - b
+        return None if v == 0.0 else v
+    text = f"({_text(a)} {op} {_text(b)})"
+    constant = not isinstance(a, str) or isinstance(a, _Const)
+    constant = constant and (not isinstance(b, str) or isinstance(b, _Const))
+    return _Const(text) if constant else text
+
+
+def _mul(a: _Value, b: _Value) -> _Value:
+    if a is None or b is None:
+        return None
+    if b == 1.0 or b == -1.0:  # IEEE products commute exactly; x * 1 is x and x * -1 is -x
+        a, b = b, a
+    if a == 1.0:
+        return b
+    if a == -1.0:
+        return _neg(b)
+    return _binary(a, "*", b)
+
+
+def _add(a: _Value, b: _Value) -> _Value:
+    if a is None:
+        return b
+    if b is None:
+        return a
+    return _binary(a, "+", b)
+
+
+def _sub(a: _Value, b: _Value) -> _Value:
+    if b is None:
+        return a
+    if a is None:
+        return _neg(b)
+    return _binary(a, "-", b)
+
+
+def _factory_source(n_joints: int, shape: tuple[tuple[int, str], ...], columns: tuple[int, ...], *,
+                    jacobian: bool) -> str:
+    """The source of `factory(*constants)`, which returns the generated function for one chain (see
+    `CompiledPose`): statement by statement what `pose_floats` and, with `jacobian`, `jacobian_floats` compute."""
+    prelude: list[str] = []
+    lines: list[str] = []
+    count = 0
+
+    def bind(value: _Value) -> _Value:
+        nonlocal count
+        if isinstance(value, str) and not value.isidentifier():
+            name = f"v{count}"
+            count += 1
+            if isinstance(value, _Const):
+                prelude.append(f"    {name} = {value}")
+                return _Const(name)
+            lines.append(f"        {name} = {value}")
+            return name
+        return value
+
+    n_links = sum(1 for kind, _ in shape if kind == _LINK)
+    width = n_joints + 2 * n_links
+    variables = [f"x{i}" for i in range(width)]
+    parameters: list[str] = []
+
+    def constant(code: str) -> _Value:
+        if code == "z":
+            return None
+        if code in "1m":
+            return 1.0 if code == "1" else -1.0
+        name = _Const(f"k{len(parameters)}")
+        parameters.append(name)
+        return name
+
+    r: list[_Value] = [1.0, None, None, None, 1.0, None, None, None, 1.0]
+    p: list[_Value] = [None, None, None]
+    turns: list[tuple[int, list[_Value], list[_Value] | None]] = []
+    joint, column = 0, n_joints
+    offset = LINK_OFFSET_M
+    for kind, codes in shape:
+        if kind == _LINK:
+            e, twist = variables[column], variables[column + 1]
+            c, s = f"c{column}", f"s{column}"
+            lines.append(f"        {c} = _cos({twist})")
+            lines.append(f"        {s} = _sin({twist})")
+            ly, lz = bind(_mul(_neg(s), offset)), bind(_mul(offset, _add(1.0, c)))
+            if jacobian:
+                turns.append((column, [r[0], r[3], r[6]], None))  # the extension moves the point along x
+                dy, dz = bind(_mul(_neg(c), offset)), bind(_mul(_neg(s), offset))
+                turns.append((column + 1, [bind(_add(_mul(r[3 * i + 1], dy), _mul(r[3 * i + 2], dz)))
+                                           for i in range(3)], None))
+            p = [bind(_add(p[i], _add(_add(_mul(r[3 * i], e), _mul(r[3 * i + 1], ly)), _mul(r[3 * i + 2], lz))))
+                 for i in range(3)]
+            if jacobian:
+                turns.append((column + 1, [r[0], r[3], r[6]], list(p)))
+            column += 2
+            for i in range(3):  # Rx(t)
+                r1, r2 = r[3 * i + 1], r[3 * i + 2]
+                r[3 * i + 1] = bind(_add(_mul(c, r1), _mul(s, r2)))
+                r[3 * i + 2] = bind(_sub(_mul(c, r2), _mul(s, r1)))
+            continue
+        values = [constant(code) for code in codes]
+        a, t = values[:9], values[9:]
+        p = [bind(_add(p[i], _add(_add(_mul(r[3 * i], t[0]), _mul(r[3 * i + 1], t[1])), _mul(r[3 * i + 2], t[2]))))
+             for i in range(3)]
+        r = [bind(_add(_add(_mul(r[3 * i], a[j]), _mul(r[3 * i + 1], a[3 + j])), _mul(r[3 * i + 2], a[6 + j])))
+             for i in range(3) for j in range(3)]
+        if kind == _JOINT:
+            if jacobian:
+                turns.append((joint, [r[2], r[5], r[8]], list(p)))
+            c, s = f"cq{joint}", f"sq{joint}"
+            lines.append(f"        {c} = _cos({variables[joint]})")
+            lines.append(f"        {s} = _sin({variables[joint]})")
+            joint += 1
+            for i in range(3):  # Rz(q)
+                r0, r1 = r[3 * i], r[3 * i + 1]
+                r[3 * i] = bind(_add(_mul(c, r0), _mul(s, r1)))
+                r[3 * i + 1] = bind(_sub(_mul(c, r1), _mul(s, r0)))
+    result = f"[{', '.join(_text(v) for v in p)}], [{', '.join(_text(v) for v in r)}]"
+    if jacobian:
+        rows: list[list[_Value]] = [[None] * width for _ in range(3 + 3 * len(columns))]
+        vectors = [[r[c], r[3 + c], r[6 + c]] for c in columns]
+        for col, w, pivot in turns:
+            if pivot is None:  # a straight move of the point
+                for i in range(3):
+                    rows[i][col] = bind(_add(rows[i][col], w[i]))
+                continue
+            ax, ay, az = (bind(_sub(p[i], pivot[i])) for i in range(3))
+            rows[0][col] = bind(_add(rows[0][col], _sub(_mul(w[1], az), _mul(w[2], ay))))
+            rows[1][col] = bind(_add(rows[1][col], _sub(_mul(w[2], ax), _mul(w[0], az))))
+            rows[2][col] = bind(_add(rows[2][col], _sub(_mul(w[0], ay), _mul(w[1], ax))))
+            for k, v in enumerate(vectors):
+                base = 3 + 3 * k
+                rows[base][col] = bind(_add(rows[base][col], _sub(_mul(w[1], v[2]), _mul(w[2], v[1]))))
+                rows[base + 1][col] = bind(_add(rows[base + 1][col], _sub(_mul(w[2], v[0]), _mul(w[0], v[2]))))
+                rows[base + 2][col] = bind(_add(rows[base + 2][col], _sub(_mul(w[0], v[1]), _mul(w[1], v[0]))))
+        result += ", [" + ", ".join(f"[{', '.join(_text(v) for v in row)}]" for row in rows) + "]"
+    unpack = [f"        {', '.join(variables)}, = x"] if variables else []
+    return "\n".join([f"def factory({', '.join(parameters)}):", *prelude, "    def chain(x):", *unpack, *lines,
+                      f"        return {result}", "    return chain"]) + "\n"
 
 
 SMALL_SYSTEM = 64

@@ -80,16 +80,18 @@ def solve_orientation(chain: Chain, q0: np.ndarray, goal: Goal, tolerance_m: flo
         tol = math.radians(goal.axis_tolerance_deg or DEFAULT_ANGLE_TOLERANCE_DEG)
     gx, gy, gz = (float(v) for v in target)
 
+    compiled = chain.compiled(columns)
+    pose, pose_jacobian = compiled.pose, compiled.pose_jacobian
+
     def residual(q: np.ndarray) -> np.ndarray:
-        pos, rot, _ = chain.pose_floats(q)
+        pos, rot = pose(q.tolist())
         out = [(pos[0] - gx) / tolerance_m, (pos[1] - gy) / tolerance_m, (pos[2] - gz) / tolerance_m]
         for c, t in zip(columns, targets, strict=True):
             out += [(rot[c] - t[0]) / tol, (rot[3 + c] - t[1]) / tol, (rot[6 + c] - t[2]) / tol]
         return np.array(out)
 
     def jacobian(q: np.ndarray) -> np.ndarray:
-        pos, rot, turns = chain.pose_floats(q, jacobian=True)
-        rows = np.array(Chain.jacobian_floats(n, pos, rot, turns, columns))
+        rows = np.array(pose_jacobian(q.tolist())[2])
         rows[:3] /= tolerance_m
         rows[3:] /= tol
         return rows

@@ -1,0 +1,54 @@
+"""The chain's generated pose and Jacobian (`Chain.compiled`) against its plain-Python statement, number for number."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from armforge.arrangement import Arrangement
+from armforge.catalog import load_catalog
+from armforge.reach.chain import Chain
+
+HEBI = load_catalog("hebi-x")
+ARMS = [
+    ["X5-1", ("X5-link", (0.3, 1.0)), "X5-9", "X5-light-right", "X5-4", ("X5-link", (0.2, 2.5)), "gripper"],
+    ["X8-9", "X5-heavy-left-outside", "X5-1", "X5-link-0.25-twist", "X5-1", "gripper"],
+    ["X5-1", "X5-light-left", "X5-4", ("X5-link", (0.32, 0.0)), "X5-1", "X5-light-left", "gripper"],
+    ["X8-16", "X5-heavy-right-inside", "X8-9", "X5-link-0.5", "X5-4", "X5-heavy-left-inside", "X5-1", "gripper"],
+]
+
+
+def _inputs(chain: Chain, rng: np.random.Generator) -> list[list[float]]:
+    n = chain.n_joints + 2 * chain.n_links
+    out = [[0.0] * n, [float(v) for v in np.round(rng.uniform(-3, 3, n))]]  # zeros and whole numbers too
+    out += [rng.uniform(-3, 3, n).tolist() for _ in range(30)]
+    return out
+
+
+@pytest.mark.parametrize("fixed", [False, True])
+@pytest.mark.parametrize("names", ARMS)
+def test_compiled_chain_gives_the_same_numbers(names: list, fixed: bool) -> None:
+    chain = Chain(Arrangement.from_names(HEBI, names))
+    if fixed:
+        chain.fix_links()
+    rng = np.random.default_rng(1)
+    n = chain.n_joints + 2 * chain.n_links
+    for columns in [(), (2,), (0, 2)]:
+        compiled = chain.compiled(columns)
+        assert chain.compiled(columns) is compiled  # made once per chain and columns
+        for x in _inputs(chain, rng):
+            assert compiled.pose(x) == tuple(chain.pose_floats(x)[:2])
+            pos, rot, turns = chain.pose_floats(x, jacobian=True)
+            assert compiled.pose_jacobian(x) == (pos, rot, Chain.jacobian_floats(n, pos, rot, turns, columns))
+
+
+def test_compiled_chains_of_one_shape_share_code_but_not_constants() -> None:
+    # Two fixed-link chains of one topology: the same generated factory, each with its own numbers.
+    a = Chain(Arrangement.from_names(HEBI, ARMS[2]))
+    b = Chain(Arrangement.from_names(HEBI, [*ARMS[2][:3], ("X5-link", (0.11, 1.3)), *ARMS[2][4:]]))
+    a.fix_links()
+    b.fix_links()
+    x = [0.3, -0.7, 1.1]
+    assert a.compiled().pose(x) == tuple(a.pose_floats(x)[:2])
+    assert b.compiled().pose(x) == tuple(b.pose_floats(x)[:2])
+    assert a.compiled().pose(x) != b.compiled().pose(x)
