@@ -199,14 +199,25 @@ class ObstacleIn(OmittableModel):
     sphere: SphereIn | None = omittable(description="A sphere obstacle")
 
 
+def _goal_items(schema: dict[str, Any]) -> None:
+    """A task's goals: 1 to MAX_GOALS, each a goal object or a bare [x, y, z] position."""
+    schema.update(minItems=1, maxItems=MAX_GOALS)
+    schema["items"] = {"anyOf": [schema["items"], {
+        "type": "array", "minItems": 3, "maxItems": 3, "examples": [[0.35, 0.1, 0.08]],
+        "items": {"type": "number", "minimum": -GOAL_BOUND_M, "maximum": GOAL_BOUND_M},
+        "description": "A bare [x, y, z] (m): the goal {\"position\": [x, y, z]}"}]}
+
+
 class TaskIn(OmittableModel):
     """A task (the core's task JSON, docs/TASKS.md): 1 to 8 goals the one arm must reach, each in its
     own feasible pose, and what every pose must meet. Only `goals[].position` is required."""
 
     model_config = ConfigDict(json_schema_extra={"examples": [PICK_PLACE_TASK]})
 
-    goals: list[TaskGoalIn] = Field(json_schema_extra={"minItems": 1, "maxItems": MAX_GOALS},
-                                    description=f"1 to {MAX_GOALS} goals, in the order the arm visits them")
+    goals: list[TaskGoalIn] = Field(json_schema_extra=_goal_items,
+                                    description=f"1 to {MAX_GOALS} goals, in the order the arm visits them; "
+                                                "a goal may be written as a bare [x, y, z] (as in a task "
+                                                "file), which is the goal {\"position\": [x, y, z]}")
     tolerance_m: Number | None = omittable(json_schema_extra={"exclusiveMinimum": 0.0, "maximum": MAX_TOLERANCE_M},
                                 examples=[DEFAULT_TOLERANCE_M],
                                 description=f"The tool point must come this close to every goal position (m), "
@@ -222,6 +233,13 @@ class TaskIn(OmittableModel):
                     f"{BASE_CLEARANCE_M:g} m of the origin, no goal inside one")
     name: str | None = omittable(json_schema_extra={"maxLength": MAX_NAME_CHARS}, examples=["pick and place"],
                       description=f"A label, at most {MAX_NAME_CHARS} characters")
+
+    @field_validator("goals", mode="before")
+    @classmethod
+    def _bare_goals(cls, value: Any) -> Any:
+        if isinstance(value, list):
+            return [{"position": goal} if isinstance(goal, list) else goal for goal in value]
+        return value
 
     def core_json(self) -> dict[str, Any]:
         """What the request said, as the task JSON Task.parse reads (omitted fields stay the core's defaults)."""

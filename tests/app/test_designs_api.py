@@ -312,8 +312,19 @@ def test_a_task_is_stored_as_the_core_s_task_json(client: TestClient, settings: 
     assert len(queued_messages(settings)) == 1
 
 
+def test_a_goal_may_be_a_bare_position_as_in_a_task_file(client: TestClient, settings: Settings) -> None:
+    response = client.post("/designs", json={"task": {"goals": [[0.3, 0.1, 0.2], {"position": [0.1, 0.3, 0.2]}]}})
+    assert response.status_code == 202, response.text
+    assert [g["position"] for g in response.json()["task"]["goals"]] == [[0.3, 0.1, 0.2], [0.1, 0.3, 0.2]]
+    with session_scope(settings) as session:
+        row = session.get(Design, response.json()["id"])
+        assert row is not None and row.task is not None and row.task["goals"][0] == {"position": [0.3, 0.1, 0.2]}
+
+
 BAD_TASKS = [
     ({"goals": []}, "task.goals", "must hold 1 to 8 goals (got 0)"),
+    ({"goals": [[0.3, 0.2]]}, "task.goals[0].position", "at least 3 items"),
+    ({"goals": [[0.3, 0.2, 0.2], [0.3, 0.2, 4]]}, "task.goals[1].position[2]", "less than or equal to 3"),
     ({"goals": [{"position": [0.3, 0.2, 0.2]}] * 9}, "task.goals", "(got 9)"),
     ({"goals": [{"position": [0.3, 0.2, 0.2]}, {"position": [0.3, 0.2, 0.2], "tool_axis": [0, 0, -2]}]},
      "task.goals[1].tool_axis", "must be a unit vector (its length is 2)"),

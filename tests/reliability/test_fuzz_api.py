@@ -82,6 +82,8 @@ def satisfy_task_rules(task: dict[str, Any]) -> None:
     orientation but not both, no obstacle over the base or around a goal): fix each as a client
     would (normalise, drop the offending part). Any other refusal of a schema-valid task stays."""
     for goal in task.get("goals") or []:
+        if not isinstance(goal, dict):  # a bare [x, y, z]: a position only
+            continue
         if "tool_axis" in goal and "orientation" in goal:
             del goal["orientation"]
         for requirement, tolerance, fallback in (("tool_axis", "axis_tolerance_deg", [0.0, 0.0, -1.0]),
