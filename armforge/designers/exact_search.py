@@ -13,6 +13,14 @@ Sound reductions (each removes only arrangements that provably cannot beat the a
 - `armforge.reach.bounds.reach_excluded`: the tool cannot come within the tolerance of the goal for any
   joint angles (the annulus about the first joint's fixed axis; exact with one joint).
 - Prefix bound: the same test with every still-free slot allowed the longest module offset.
+- Swept bound (`swept_excluded`, prefixes and complete arms with two joints or more): the first two
+  joints fix a surface. The third joint's origin (with two joints: the prefix's end or the tool) turns
+  on a circle about the second joint's axis, and that circle about the first axis; for each angle of
+  the second joint the closest and farthest the point comes to the goal over the first joint's angle are
+  distances in the (radius, height) half-plane. They change by at most the circle's radius per radian,
+  so sampling the circle and refining only the intervals that could still come close proves a miss
+  (exact for two joints up to the sampling slack; the annulus test of the chain after the third joint
+  then bounds the rest as above). On paper-mini most reach checks had been two-joint arms that miss.
 - Axis bounds (complete arrangements, goals with a tool axis or an orientation): `bounds.cone_excluded`,
   the tool axis cannot turn within the tolerance of the required axis at all (each joint axis keeps a
   fixed angle to the one before); `bounds.wrist_excluded`, the last joint's origin is rigid in the tool
@@ -66,7 +74,7 @@ from armforge.goal import Goal
 from armforge.kinematics import frames, output_origin, pose
 from armforge.objective import DEFAULT_WEIGHTS, Weights
 from armforge.reach import Evaluation, ReachCache, ReachResult, evaluate
-from armforge.reach.bounds import annulus_excluded, axial, cone_excluded, wrist_excluded
+from armforge.reach.bounds import EPS_M, annulus_excluded, axial, cone_excluded, wrist_excluded
 from armforge.task import Task
 
 
@@ -205,12 +213,13 @@ class _Node:
     """
 
     __slots__ = ("indices", "end", "has_joint", "goal_rz", "anchor_rz", "last_joint", "segments_sum_m",
-                 "segments_max_m")
+                 "segments_max_m", "second", "third", "tail_sum_m", "tail_max_m")
 
     def __init__(self, indices: tuple[int, ...], end: np.ndarray, has_joint: bool = False,
                  goal_rz: tuple[tuple[float, float], ...] = (), anchor_rz: tuple[float, float] | None = None,
                  last_joint: np.ndarray | None = None, segments_sum_m: float = 0.0,
-                 segments_max_m: float = 0.0) -> None:
+                 segments_max_m: float = 0.0, second: np.ndarray | None = None, third: np.ndarray | None = None,
+                 tail_sum_m: float = 0.0, tail_max_m: float = 0.0) -> None:
         self.indices = indices
         self.end = end
         self.has_joint = has_joint
@@ -223,11 +232,22 @@ class _Node:
         self.segments_sum_m = segments_sum_m
         self.segments_max_m = segments_max_m
         """Sum and longest of the rigid joint-to-joint segments from the second joint on."""
+        self.second = second
+        """The second joint's frame (4x4; its z is the axis) at zero angles (None before it)."""
+        self.third = third
+        """The third joint's origin (3,) (None before it)."""
+        self.tail_sum_m = tail_sum_m
+        self.tail_max_m = tail_max_m
+        """Sum and longest of the joint-to-joint segments from the third joint on."""
 
     def renamed(self, indices: tuple[int, ...]) -> _Node:
         """This node with other module indices of identical kinematics (a twin variant)."""
-        return _Node(indices, self.end, self.has_joint, self.goal_rz, self.anchor_rz, self.last_joint,
-                     self.segments_sum_m, self.segments_max_m)
+        return self._with(indices, self.end)
+
+    def _with(self, indices: tuple[int, ...], end: np.ndarray) -> _Node:
+        return _Node(indices, end, self.has_joint, self.goal_rz, self.anchor_rz, self.last_joint,
+                     self.segments_sum_m, self.segments_max_m, self.second, self.third, self.tail_sum_m,
+                     self.tail_max_m)
 
     def excluded(self, tolerance_m: float, free_reach_m: float = 0.0) -> bool:
         """True when no completion with at most `free_reach_m` more length can reach some goal."""
@@ -242,22 +262,110 @@ class _Node:
         return any(annulus_excluded(g, self.anchor_rz, total + free_reach_m, inner, tolerance_m)
                    for g in self.goal_rz)
 
+    def swept_excluded(self, tolerance_m: float, free_reach_m: float = 0.0) -> bool:
+        """True when the swept bound (module docstring) proves that no completion with at most
+        `free_reach_m` more length reaches some goal. False before the second joint."""
+        if self.second is None or self.last_joint is None:
+            return False
+        end = self.end[:3, 3]
+        if self.third is None:
+            point, outer, inner = end, free_reach_m, 0.0
+        else:
+            tail = float(np.linalg.norm(end - self.last_joint))
+            total, longest = self.tail_sum_m + tail, max(self.tail_max_m, tail)
+            point, outer, inner = self.third, total + free_reach_m, max(0.0, 2.0 * longest - total - free_reach_m)
+        return any(swept_excluded(self.second, point, g, outer, inner, tolerance_m) for g in self.goal_rz)
+
     def extend(self, index: int, module: Module, transform: np.ndarray, goals: Sequence[np.ndarray]) -> _Node:
         """This prefix with one more module (`transform`: its output frame in its input frame)."""
         end = self.end @ transform  # a revolute joint at zero angle adds no rotation
         indices = (*self.indices, index)
         if not module.is_actuator:
-            return _Node(indices, end, self.has_joint, self.goal_rz, self.anchor_rz, self.last_joint,
-                         self.segments_sum_m, self.segments_max_m)
+            return self._with(indices, end)
         if not self.has_joint:
             return _Node(indices, np.eye(4), True, tuple(axial(end, g) for g in goals))
         origin = end[:3, 3]
         if self.anchor_rz is None or self.last_joint is None:
             return _Node(indices, end, True, self.goal_rz, (math.hypot(origin[0], origin[1]), float(origin[2])),
-                         origin)
+                         origin, second=end)
         segment = float(np.linalg.norm(origin - self.last_joint))
+        if self.third is None:
+            third, tail_sum, tail_max = origin, 0.0, 0.0
+        else:
+            third, tail_sum, tail_max = self.third, self.tail_sum_m + segment, max(self.tail_max_m, segment)
         return _Node(indices, end, True, self.goal_rz, self.anchor_rz, origin, self.segments_sum_m + segment,
-                     max(self.segments_max_m, segment))
+                     max(self.segments_max_m, segment), self.second, third, tail_sum, tail_max)
+
+
+def node_of(arrangement: Arrangement, goals: Sequence[np.ndarray]) -> _Node:
+    """The search's node for `arrangement` (module by module, as the search builds it), for goals (3,) m."""
+    node = _Node((), np.eye(4))
+    for slot, module in zip(arrangement.slots, arrangement.modules, strict=True):
+        node = node.extend(slot.index, module, pose(*output_origin(module, slot.values)), goals)
+    return node
+
+
+SWEPT_SAMPLES = 64
+"""Samples of the second joint's angle at the swept bound's first level."""
+SWEPT_SPLIT = 8
+"""Each interval that could still come close is split this many times per level."""
+SWEPT_LEVELS = 5
+"""Levels of refinement (64 * 8^4 intervals at most, a final slack of radius * 1.2e-5 m)."""
+SWEPT_MAX_INTERVALS = 4096
+"""Intervals refined at once before the bound gives up (keeps the arm: sound, only less tight)."""
+
+
+def swept_excluded(second: np.ndarray, point: np.ndarray, goal_rz: tuple[float, float], outer_m: float,
+                   inner_m: float, tolerance_m: float) -> bool:
+    """True when `point` (3,), turned by any angle about the second joint's axis and then about the first
+    (z), stays more than `outer_m + tolerance_m` from the goal, or always within `inner_m - tolerance_m` of
+    it (a proof). Frames and points in the first joint's frame at zero angles; goal as (radius, height), m.
+
+    For one angle of the second joint, the closest and farthest the point comes to the goal over the first
+    joint's angle are hypot(r -/+ r_goal, z - z_goal); both change by at most the circle's radius per
+    radian of the second joint, so a sample's value bounds its whole interval.
+    """
+    origin, axis = second[:3, 3], second[:3, 2]
+    offset = point - origin
+    centre = origin + axis * float(axis @ offset)
+    u = point - centre
+    v = np.cross(axis, u)
+    radius = float(np.linalg.norm(u))
+    r_goal, z_goal = goal_rz
+    far = outer_m + tolerance_m + EPS_M
+    near = inner_m - tolerance_m - EPS_M
+
+    def closest(angles: np.ndarray) -> np.ndarray:
+        p = centre[:, None] + np.cos(angles) * u[:, None] + np.sin(angles) * v[:, None]
+        return np.hypot(np.hypot(p[0], p[1]) - r_goal, p[2] - z_goal)
+
+    def negated_farthest(angles: np.ndarray) -> np.ndarray:
+        p = centre[:, None] + np.cos(angles) * u[:, None] + np.sin(angles) * v[:, None]
+        return -np.hypot(np.hypot(p[0], p[1]) + r_goal, p[2] - z_goal)
+
+    if _lipschitz_min_at_least(closest, far, radius):
+        return True
+    return near > 0.0 and _lipschitz_min_at_least(negated_farthest, -near, radius)
+
+
+def _lipschitz_min_at_least(values: Callable[[np.ndarray], np.ndarray], bound: float, lipschitz: float) -> bool:
+    """True when `values` (a function of an angle in rad, at most `lipschitz` per rad) is provably at least
+    `bound` on the whole circle, by sampling and refining the intervals whose sample does not decide."""
+    half = math.pi / SWEPT_SAMPLES
+    centres = (np.arange(SWEPT_SAMPLES) + 0.5) * (2.0 * half)
+    steps = (2.0 * np.arange(SWEPT_SPLIT) + 1.0) / SWEPT_SPLIT - 1.0
+    for level in range(SWEPT_LEVELS):
+        f = values(centres)
+        if bool((f < bound).any()):
+            return False  # a sample itself comes close: no proof
+        undecided = f - lipschitz * half < bound
+        if not bool(undecided.any()):
+            return True
+        if level == SWEPT_LEVELS - 1 or int(undecided.sum()) * SWEPT_SPLIT > SWEPT_MAX_INTERVALS:
+            return False
+        centres = (centres[undecided][:, None] + half * steps[None, :]).ravel()
+        half /= SWEPT_SPLIT
+    return False
 
 
 def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT_WEIGHTS, *,
@@ -313,7 +421,7 @@ def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT
             arrangement = Arrangement(catalog, tuple(Slot(i) for i in node.indices))
             if cheapest_miss is None:
                 cheapest_miss = (cost, arrangement)
-            if config.prune and node.excluded(tolerance):
+            if config.prune and (node.excluded(tolerance) or node.swept_excluded(tolerance)):
                 excluded += 1
                 continue
             if config.prune and axis_goals and _axis_excluded(arrangement, axis_goals, tolerance):
