@@ -24,6 +24,7 @@ weight setting.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from collections.abc import Sequence
@@ -41,7 +42,6 @@ from armforge.catalog import Catalog, load_catalog
 from armforge.errors import ConfigError, PolicyError
 from armforge.goal import Goal
 from armforge.objective import DEFAULT_WEIGHTS, Weights
-from armforge.reach import IKSettings, ReachCache, ReachChecker
 from armforge.rl.artifacts import (
     CHECKPOINT_NAME,
     POLICY_NAME,
@@ -54,9 +54,10 @@ from armforge.rl.artifacts import (
     save_policy,
 )
 from armforge.rl.configs import DQNConfig, make_config
-from armforge.rl.envs.conditioning import ScreenedReach
+from armforge.rl.envs.conditioning import TaskReachSource
 from armforge.rl.envs.modular import VALIDATION_GOALS_M, ModularArmEnv, encode, valid_actions
 from armforge.rl.networks import ConditionedQNet, FlatAdam
+from armforge.rl.reach_process import reach_source
 from armforge.rl.rollout import greedy_rollout
 from armforge.rl.tasks import (
     GOAL_FEATURES,
@@ -412,13 +413,14 @@ class Updates:
         self._pool.shutdown()
 
 
-def _validate(policy: DQNPolicy, env: ModularArmEnv, weights: Weights) -> list[dict[str, Any]]:
-    """Greedy rollouts on the five validation goals (one-goal tasks) under `weights`."""
+def _validate(policy: DQNPolicy, reach: TaskReachSource, weights: Weights) -> list[dict[str, Any]]:
+    """Greedy rollouts on the five validation goals (one-goal tasks) under `weights`, checked by the run's
+    reach check (its cache and checker)."""
     records = []
     for goal in VALIDATION_GOALS_M:
         arrangement = policy.greedy(goal, weights)
         complete = arrangement.is_complete
-        reached = complete and env.reach.check(arrangement, Goal(goal)).reached
+        reached = complete and reach.reached(arrangement, Goal(goal))
         objective = (1.0 if reached else 0.0) - weights.cost(arrangement) - (0.0 if complete else 1.0)
         records.append({"goal_m": list(goal), "arrangement": arrangement.names, "reached": bool(reached),
                         "objective": objective})
@@ -476,137 +478,146 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
     torch.set_num_threads(config.torch_threads)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    checker = ReachChecker(settings=IKSettings(rounds=config.ik_rounds, restarts=config.ik_restarts))
-    screened = ScreenedReach(ReachCache(checker, tolerance_m=config.tolerance_m, skip_beyond_reach=True))
-    envs = [ModularArmEnv(cat, conditioned=True, screened=screened, tolerance_m=config.tolerance_m)
-            for _ in range(config.envs)]
-    env = envs[0]
-    slots, n = env.max_modules, env.n_modules
-    tasks = TrainingTasks(seed, task_mix(config), fixed_goal=Goal.parse(list(config.goal_m)) if config.goal_m else None,
-                          fixed_weights=None if config.sample_weights else weights)
-    vector = VectorEpisodes(envs, tasks, lambda e: encode(e.indices, n, slots))
-    learner = _Learner(config, slots, n, rng)
-    weight_mix = WeightMix()
-    stats = RecentStats()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    checkpoint_path, metrics_path, policy_path = (out_dir / CHECKPOINT_NAME, out_dir / METRICS_NAME,
-                                                  out_dir / POLICY_NAME)
-    finished, total_steps = 0, 0
-    pending: list[Episode] = []
-    validation: list[dict[str, Any]] | None = None
-    if resume:
-        state = load_checkpoint(checkpoint_path)
-        if state.get("algorithm") != ALGORITHM or _saved_config(state) != _config_json(config) \
-                or state.get("catalog_sha256") != cat.sha256 or state.get("seed") != seed:
-            raise ConfigError(f"cannot resume: {checkpoint_path} was written by a different run "
-                              "(algorithm, catalog, seed or hyperparameters differ)")
-        learner.q_net.load_state_dict(state["q_net"])
-        learner.target_net.load_state_dict(state["target_net"])
-        learner.optimizer.load_state_dict(state["optimizer"])
-        learner.buffer.load_state(state["buffer"])
-        learner.gradient_steps, learner.last_loss = int(state["gradient_steps"]), float(state["last_loss"])
-        restore_numpy_rng(rng, state["rng"])
-        stats.load(state["stats"])
-        finished, total_steps = int(state["episode"]), int(state["total_steps"])
-        validation = state["validation"]
-        vector.load(state["vector"], lambda _env, action, _u: action)
-        pending = [_restore_episode(e) for e in state["pending"]]
-    metrics = MetricsLog(metrics_path, resume_from_episode=finished if resume else None)
+    reach = reach_source(cat, ik_rounds=config.ik_rounds, ik_restarts=config.ik_restarts,
+                         tolerance_m=config.tolerance_m)
+    updating: Updates | None = None
+    try:
+        envs = [ModularArmEnv(cat, conditioned=True, screened=reach, tolerance_m=config.tolerance_m)
+                for _ in range(config.envs)]
+        env = envs[0]
+        slots, n = env.max_modules, env.n_modules
+        tasks = TrainingTasks(seed, task_mix(config),
+                              fixed_goal=Goal.parse(list(config.goal_m)) if config.goal_m else None,
+                              fixed_weights=None if config.sample_weights else weights)
+        vector = VectorEpisodes(envs, tasks, lambda e: encode(e.indices, n, slots))
+        learner = _Learner(config, slots, n, rng)
+        weight_mix = WeightMix()
+        stats = RecentStats()
+        out_dir.mkdir(parents=True, exist_ok=True)
+        checkpoint_path, metrics_path, policy_path = (out_dir / CHECKPOINT_NAME, out_dir / METRICS_NAME,
+                                                      out_dir / POLICY_NAME)
+        finished, total_steps = 0, 0
+        pending: list[Episode] = []
+        validation: list[dict[str, Any]] | None = None
+        if resume:
+            state = load_checkpoint(checkpoint_path)
+            if state.get("algorithm") != ALGORITHM or _saved_config(state) != _config_json(config) \
+                    or state.get("catalog_sha256") != cat.sha256 or state.get("seed") != seed:
+                raise ConfigError(f"cannot resume: {checkpoint_path} was written by a different run "
+                                  "(algorithm, catalog, seed or hyperparameters differ)")
+            learner.q_net.load_state_dict(state["q_net"])
+            learner.target_net.load_state_dict(state["target_net"])
+            learner.optimizer.load_state_dict(state["optimizer"])
+            learner.buffer.load_state(state["buffer"])
+            learner.gradient_steps, learner.last_loss = int(state["gradient_steps"]), float(state["last_loss"])
+            restore_numpy_rng(rng, state["rng"])
+            stats.load(state["stats"])
+            finished, total_steps = int(state["episode"]), int(state["total_steps"])
+            validation = state["validation"]
+            vector.load(state["vector"], lambda _env, action, _u: action)
+            pending = [_restore_episode(e) for e in state["pending"]]
+        metrics = MetricsLog(metrics_path, resume_from_episode=finished if resume else None)
 
-    def checkpoint() -> None:
-        save_checkpoint(checkpoint_path, {
-            "algorithm": ALGORITHM, "config": json.dumps(asdict(config)), "catalog_sha256": cat.sha256, "seed": seed,
-            "episode": finished, "total_steps": total_steps, "q_net": learner.q_net.state_dict(),
-            "target_net": learner.target_net.state_dict(), "optimizer": learner.optimizer.state_dict(),
-            "buffer": learner.buffer.state(), "gradient_steps": learner.gradient_steps,
-            "last_loss": learner.last_loss, "rng": numpy_rng_state(rng), "stats": stats.state(),
-            "validation": validation, "vector": vector.state(), "pending": [_saved_episode(e) for e in pending]})
-        metrics.flush()
+        def checkpoint() -> None:
+            save_checkpoint(checkpoint_path, {
+                "algorithm": ALGORITHM, "config": json.dumps(asdict(config)), "catalog_sha256": cat.sha256,
+                "seed": seed,
+                "episode": finished, "total_steps": total_steps, "q_net": learner.q_net.state_dict(),
+                "target_net": learner.target_net.state_dict(), "optimizer": learner.optimizer.state_dict(),
+                "buffer": learner.buffer.state(), "gradient_steps": learner.gradient_steps,
+                "last_loss": learner.last_loss, "rng": numpy_rng_state(rng), "stats": stats.state(),
+                "validation": validation, "vector": vector.state(), "pending": [_saved_episode(e) for e in pending]})
+            metrics.flush()
 
-    def store(episode: Episode) -> None:
-        extra = [weight_mix.draw(rng) for _ in range(config.hindsight_weights)]
-        for condition, rewards in hindsight(episode, env, config.her, extra, env.bound):
-            for step, reward in zip(episode.steps, rewards, strict=True):
-                learner.buffer.add(codes=step.state, next_codes=step.next_state, weights=condition.weights,
-                                   goals=condition.goals, task=condition.task, action=step.action, reward=reward,
-                                   done=float(step.done), next_mask=step.next_mask)
+        def store(episode: Episode) -> None:
+            extra = [weight_mix.draw(rng) for _ in range(config.hindsight_weights)]
+            for condition, rewards in hindsight(episode, env, config.her, extra, env.bound):
+                for step, reward in zip(episode.steps, rewards, strict=True):
+                    learner.buffer.add(codes=step.state, next_codes=step.next_state, weights=condition.weights,
+                                       goals=condition.goals, task=condition.task, action=step.action, reward=reward,
+                                       done=float(step.done), next_mask=step.next_mask)
 
-    timer = Timer()
-    stopped = False
-    updating = Updates(learner)
-    while finished < episodes:
-        updating.join()  # the last vector step's gradient steps, before anything reads the net or the replay
-        while pending and finished < episodes:  # episodes that ended in the last vector step, in order
-            episode = pending.pop(0)
-            store(episode)
-            finished += 1
-            timer.tick()
-            temperature = config.temperature(episode.index)
-            success = bool(episode.info.get("is_success", False))
-            stats.add(episode.episode_return, success)
-            metrics.write({**episode_record(episode, finished, temperature),
-                           "arrangement": [cat.modules[s.action].name for s in episode.steps],
-                           "end_effector_m": episode.info.get("end_effector_m")})
-            if finished % config.validate_every == 0 or finished == episodes:
-                # a policy of the net as it is now (DQNPolicy copies the weights it designs with)
-                validation = _validate(DQNPolicy(learner.q_net, cat, max_modules=slots), env, DEFAULT_WEIGHTS)
-                learner.q_net.train()
-                metrics.write({"episode": finished, "validation": validation})
-            progress = Progress(
-                algorithm=ALGORITHM, episode=finished, total_episodes=episodes, mean_reward=stats.mean_reward,
-                success_rate=stats.success_rate, episodes_per_s=timer.rate, elapsed_s=timer.elapsed_s,
-                validation_success=None if validation is None else float(np.mean([v["reached"] for v in validation])),
-                validation=validation, extra={"temperature": temperature, "loss": learner.last_loss,
-                                              "buffer": float(len(learner.buffer))})
-            if finished % config.checkpoint_every == 0:
-                checkpoint()
-            if callback is not None and callback(progress) is False:
-                stopped = finished < episodes
+        timer = Timer()
+        stopped = False
+        updating = Updates(learner)
+        while finished < episodes:
+            updating.join()  # the last vector step's gradient steps, before anything reads the net or the replay
+            while pending and finished < episodes:  # episodes that ended in the last vector step, in order
+                episode = pending.pop(0)
+                store(episode)
+                finished += 1
+                timer.tick()
+                temperature = config.temperature(episode.index)
+                success = bool(episode.info.get("is_success", False))
+                stats.add(episode.episode_return, success)
+                metrics.write({**episode_record(episode, finished, temperature),
+                               "arrangement": [cat.modules[s.action].name for s in episode.steps],
+                               "end_effector_m": episode.info.get("end_effector_m")})
+                if finished % config.validate_every == 0 or finished == episodes:
+                    # a policy of the net as it is now (DQNPolicy copies the weights it designs with)
+                    validation = _validate(DQNPolicy(learner.q_net, cat, max_modules=slots), reach,
+                                           DEFAULT_WEIGHTS)
+                    learner.q_net.train()
+                    metrics.write({"episode": finished, "validation": validation})
+                progress = Progress(
+                    algorithm=ALGORITHM, episode=finished, total_episodes=episodes, mean_reward=stats.mean_reward,
+                    success_rate=stats.success_rate, episodes_per_s=timer.rate, elapsed_s=timer.elapsed_s,
+                    validation_success=None if validation is None else float(
+                        np.mean([v["reached"] for v in validation])),
+                    validation=validation, extra={"temperature": temperature, "loss": learner.last_loss,
+                                                  "buffer": float(len(learner.buffer))})
+                if finished % config.checkpoint_every == 0:
+                    checkpoint()
+                if callback is not None and callback(progress) is False:
+                    stopped = finished < episodes
+                    break
+            if stopped or finished >= episodes:
                 break
-        if stopped or finished >= episodes:
-            break
-        vector.fill()
-        active = vector.active
-        learned = [(i, e) for i, e in active if e.index >= config.random_episodes]
-        q_rows: dict[int, np.ndarray] = {}
-        if learned:
-            codes = np.stack([encode(envs[i].indices, n, slots) for i, _ in learned])
-            conditions = [e.condition for _, e in learned]
-            q = learner.q_values(codes, np.stack([c.weights for c in conditions]),
-                                 np.stack([c.goals for c in conditions]), np.stack([c.task for c in conditions]))
-            q_rows = {i: row for (i, _), row in zip(learned, q, strict=True)}
-        actions = []
-        for i, episode in active:  # each choice reads only its own environment's mask: all are chosen first
-            valid = np.flatnonzero(vector.masks[i])
-            if i not in q_rows:
-                actions.append((i, int(rng.choice(valid))))
-            else:
-                values = q_rows[i][valid]
-                probs = np.exp((values - values.max()) / config.temperature(episode.index))
-                actions.append((i, int(valid[rng.choice(len(valid), p=probs / probs.sum())])))
-        before, total_steps = total_steps, total_steps + len(active)
-        if len(learner.buffer) >= config.learning_starts:
-            updating.start(total_steps // config.train_every - before // config.train_every)
-        for i, action in actions:
-            ended = vector.step(i, action, action)
-            if ended is not None:
-                pending.append(ended)
-    updating.close()
-    checkpoint()
-    metrics.close()
-    checker.close()
-    cache = screened.cache
-    summary = {"episodes": finished, "reach_checks": cache.checks, "reach_cache_hits": cache.hits,
-               "reach_skipped_far": cache.skipped_far, "reach_screened": screened.screened,
-               "mean_reward_last_100": stats.mean_reward, "success_rate_last_100": stats.success_rate,
-               "episodes_per_s": timer.rate, "validation": validation,
-               "validation_success": None if validation is None else float(
-                   np.mean([v["reached"] for v in validation]))}
-    meta = policy_metadata(algorithm=ALGORITHM, catalog=cat, hyperparameters=config, weights=weights,
-                           seed=seed, episodes=finished, metrics=summary, command=command,
-                           extra={"max_modules": slots, "tolerance_m": config.tolerance_m, "inputs": INPUTS})
-    save_policy(policy_path, {"q_net": learner.q_net.state_dict()}, meta)
-    return TrainResult(ALGORITHM, policy_path, checkpoint_path, metrics_path, finished, stopped, summary)
+            vector.fill()
+            active = vector.active
+            learned = [(i, e) for i, e in active if e.index >= config.random_episodes]
+            q_rows: dict[int, np.ndarray] = {}
+            if learned:
+                codes = np.stack([encode(envs[i].indices, n, slots) for i, _ in learned])
+                conditions = [e.condition for _, e in learned]
+                q = learner.q_values(codes, np.stack([c.weights for c in conditions]),
+                                     np.stack([c.goals for c in conditions]), np.stack([c.task for c in conditions]))
+                q_rows = {i: row for (i, _), row in zip(learned, q, strict=True)}
+            actions = []
+            for i, episode in active:  # each choice reads only its own environment's mask: all are chosen first
+                valid = np.flatnonzero(vector.masks[i])
+                if i not in q_rows:
+                    actions.append((i, int(rng.choice(valid))))
+                else:
+                    values = q_rows[i][valid]
+                    probs = np.exp((values - values.max()) / config.temperature(episode.index))
+                    actions.append((i, int(valid[rng.choice(len(valid), p=probs / probs.sum())])))
+            before, total_steps = total_steps, total_steps + len(active)
+            if len(learner.buffer) >= config.learning_starts:
+                updating.start(total_steps // config.train_every - before // config.train_every)
+            for i, action in actions:
+                ended = vector.step(i, action, action)
+                if ended is not None:
+                    pending.append(ended)
+        updating.close()
+        checkpoint()
+        metrics.close()
+        reach.close()
+        summary = {"episodes": finished, **reach.counters(),
+                   "mean_reward_last_100": stats.mean_reward, "success_rate_last_100": stats.success_rate,
+                   "episodes_per_s": timer.rate, "validation": validation,
+                   "validation_success": None if validation is None else float(
+                       np.mean([v["reached"] for v in validation]))}
+        meta = policy_metadata(algorithm=ALGORITHM, catalog=cat, hyperparameters=config, weights=weights,
+                               seed=seed, episodes=finished, metrics=summary, command=command,
+                               extra={"max_modules": slots, "tolerance_m": config.tolerance_m, "inputs": INPUTS})
+        save_policy(policy_path, {"q_net": learner.q_net.state_dict()}, meta)
+        return TrainResult(ALGORITHM, policy_path, checkpoint_path, metrics_path, finished, stopped, summary)
+    finally:  # the reach process and the update thread never outlive the run (an error, a stop)
+        if updating is not None:
+            with contextlib.suppress(Exception):  # the error on its way out is the one to see
+                updating.close()
+        reach.close()
 
 
 def _config_json(config: DQNConfig) -> dict[str, Any]:

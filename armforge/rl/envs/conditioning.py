@@ -22,7 +22,7 @@ the arm cannot hold.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from gymnasium import spaces
@@ -49,10 +49,26 @@ from armforge.rl.tasks import (
 from armforge.task import MAX_GOALS, Task
 
 
+class TaskReachSource(Protocol):
+    """What a conditioned environment asks of the reach check of its finished arms (`ScreenedReach` in
+    this process, or `armforge.rl.reach_process.ReachProcess` in a second one)."""
+
+    def outcome(self, arrangement: Arrangement, task: Task) -> tuple[TaskReach, np.ndarray]: ...
+
+    def reached(self, arrangement: Arrangement, goal: Goal) -> bool: ...
+
+    def counters(self) -> dict[str, int]: ...
+
+    def close(self) -> None: ...
+
+
 class ScreenedReach:
     """reach(A, T) of finished arms for tasks: the sound bound first, then the shared ReachCache.
 
-    Counters: `screened` (goals excluded by the bound, no PyBullet), and the cache's own.
+    Counters: `screened` (goals excluded by the bound, no PyBullet), and the cache's own (`counters`).
+    A training run reaches it directly or through `armforge.rl.reach_process.ReachProcess` (the same
+    calls, in the same order, in a second process): `outcome`, `reached`, `counters` and `close` are
+    what both offer.
     """
 
     def __init__(self, cache: ReachCache) -> None:
@@ -73,6 +89,30 @@ class ScreenedReach:
             else:
                 results.append(self.cache.check(arrangement, sub))
         return TaskReach(tuple(results), len(task.goals))
+
+    def outcome(self, arrangement: Arrangement, task: Task) -> tuple[TaskReach, np.ndarray]:
+        """(every goal's result, the achieved poses (MAX_GOALS, POSE_FEATURES) for hindsight: the checked
+        pose per goal where it is feasible, else a row of zeros) of a finished arm."""
+        outcome = self.check_task(arrangement, task)
+        poses = no_poses()
+        for k, (result, sub) in enumerate(zip(outcome.results, self.cache.subtasks(task), strict=True)):
+            if result.orientation is not None and pose_feasible(self, arrangement, result, sub):
+                poses[k] = pose_row(result.end_effector_m, rotation_from_quaternion(result.orientation))
+        return outcome, poses
+
+    def reached(self, arrangement: Arrangement, goal: Goal) -> bool:
+        """Whether a complete arm reaches a bare goal (the cache's one-goal task; validation's check)."""
+        return self.cache.check(arrangement, goal).reached
+
+    def counters(self) -> dict[str, int]:
+        """What the checks cost: real checks, cache hits, goals beyond reach, goals excluded by the bound."""
+        cache = self.cache
+        return {"reach_checks": cache.checks, "reach_cache_hits": cache.hits, "reach_skipped_far": cache.skipped_far,
+                "reach_screened": self.screened}
+
+    def close(self) -> None:
+        """Disconnect the checker's PyBullet client."""
+        self.cache.checker.close()
 
 
 def zero_pose_miss(arrangement: Arrangement, goal: Goal, tolerance_m: float) -> ReachResult:
@@ -96,14 +136,10 @@ def pose_feasible(reach: ScreenedReach, arrangement: Arrangement, result: ReachR
     return bool(reach.checker.feasibility(arrangement, result.joint_angles, task).feasible)
 
 
-def task_outcome(arrangement: Arrangement, task: Task, reach: ScreenedReach, info: dict[str, Any]) -> float:
+def task_outcome(arrangement: Arrangement, task: Task, reach: TaskReachSource, info: dict[str, Any]) -> float:
     """The terminal reward (fraction of goals reached) of a finished arm; fills `info` (terminal kind,
     is_success, reach_fraction, errors, achieved_poses (MAX_GOALS, POSE_FEATURES), 0 where not feasible)."""
-    outcome = reach.check_task(arrangement, task)
-    poses = no_poses()
-    for k, (result, sub) in enumerate(zip(outcome.results, reach.cache.subtasks(task), strict=True)):
-        if result.orientation is not None and pose_feasible(reach, arrangement, result, sub):
-            poses[k] = pose_row(result.end_effector_m, rotation_from_quaternion(result.orientation))
+    outcome, poses = reach.outcome(arrangement, task)
     info.update(terminal="end_effector", is_success=outcome.reached, reach_fraction=outcome.reach_fraction,
                 position_reached=outcome.position_reached, position_error_m=outcome.position_error_m,
                 end_effector_m=list(outcome.end_effector_m), achieved_poses=poses, reason=outcome.reason)

@@ -43,6 +43,7 @@ from armforge.objective import DEFAULT_WEIGHTS, Weights
 from armforge.reach import DEFAULT_TOLERANCE_M, ReachCache, ReachChecker, ReachResult
 from armforge.rl.envs.conditioning import (
     ScreenedReach,
+    TaskReachSource,
     condition_observation,
     condition_spaces,
     conditioned_rewards,
@@ -84,7 +85,7 @@ class ModularArmEnv(gym.Env[Any, np.int64]):
                  goal_conditioned: bool = False, reach: ReachCache | None = None,
                  tolerance_m: float = DEFAULT_TOLERANCE_M, payload_kg: float = 0.0,
                  safety_factor: float = 1.0, conditioned: bool = False,
-                 screened: ScreenedReach | None = None) -> None:
+                 screened: TaskReachSource | None = None) -> None:
         self.catalog = load_catalog(catalog) if isinstance(catalog, str) else catalog
         self.weights = weights or DEFAULT_WEIGHTS
         self.fixed_weights = weights
@@ -95,12 +96,15 @@ class ModularArmEnv(gym.Env[Any, np.int64]):
         self.task = Task.single(self.fixed_goal or Goal((0.0, 0.0, 0.0)), tolerance_m=tolerance_m,
                                 payload_kg=payload_kg, safety_factor=safety_factor)
         """The episode's task: its goal and what a reaching pose must meet (validated here, TaskError)."""
-        if screened is not None:
+        if isinstance(screened, ScreenedReach):
             reach = screened.cache
         self.reach = reach if reach is not None else ReachCache(ReachChecker(), tolerance_m=tolerance_m,
                                                                 skip_beyond_reach=True)
-        self.screened = screened if screened is not None else ScreenedReach(self.reach)
-        """The conditioned episodes' reach check: the sound bound first, then `reach` (shared by envs)."""
+        """The reach check of unconditioned episodes (a conditioned one's lives behind `screened`; its
+        checker opens no PyBullet client until it is used)."""
+        self.screened: TaskReachSource = screened if screened is not None else ScreenedReach(self.reach)
+        """The conditioned episodes' reach check: the sound bound first, then the shared cache (in this
+        process, or in a second one: armforge.rl.reach_process)."""
         self.conditioned = conditioned
         self.bound = cost_bound(self.catalog, self.max_modules)
         self.scale = 1.0
@@ -320,7 +324,7 @@ def terminal_outcome(arrangement: Arrangement, task: Task, reach: ReachCache, ma
     return 0.0, False, achieved
 
 
-def conditioned_outcome(arrangement: Arrangement, task: Task, screened: ScreenedReach, max_modules: int,
+def conditioned_outcome(arrangement: Arrangement, task: Task, screened: TaskReachSource, max_modules: int,
                         info: dict[str, Any]) -> tuple[float, bool]:
     """(terminal reward, terminated) of a conditioned step: the fraction of the task's goals reached when an
     end-effector ends the arm (`conditioning.task_outcome`, which fills `info`), -1 when the arm is full

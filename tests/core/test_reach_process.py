@@ -1,0 +1,164 @@
+"""A training run's reach checks in a second process (armforge.rl.reach_process): the same results as in
+the training process, and a child that never outlives its run."""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from armforge.arrangement import Arrangement
+from armforge.catalog import load_catalog
+from armforge.goal import Goal
+from armforge.objective import Weights
+from armforge.rl import reach_process
+from armforge.rl.artifacts import load_policy
+from armforge.rl.dqn import train_dqn
+from armforge.rl.reach_process import ReachProcess, ReachProcessError, local_source
+from armforge.rl.training import Progress
+from armforge.task import Task
+
+FAST = {"random_episodes": 10, "temperature_decay": 20.0, "learning_starts": 32, "batch_size": 32,
+        "hidden": [32, 32], "validate_every": 20, "checkpoint_every": 1000, "target_update_every": 20}
+SETTINGS: dict[str, Any] = {"ik_rounds": 6, "ik_restarts": 6, "tolerance_m": 0.01}
+
+
+def _train(out: Path, episodes: int, **kwargs: Any) -> Any:
+    return train_dqn(catalog="paper-mini", episodes=episodes, seed=3, weights=Weights(), hyperparameters=FAST,
+                     out_dir=out, **kwargs)
+
+
+class _Spy:
+    """Every ReachProcess a run makes, and how many finished arms each checked."""
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.made: list[ReachProcess] = []
+        self.outcomes = 0
+        original_init, original_outcome = ReachProcess.__init__, ReachProcess.outcome
+
+        def init(process: ReachProcess, *args: Any, **kwargs: Any) -> None:
+            original_init(process, *args, **kwargs)
+            self.made.append(process)
+
+        def outcome(process: ReachProcess, *args: Any) -> Any:
+            self.outcomes += 1
+            return original_outcome(process, *args)
+
+        monkeypatch.setattr(ReachProcess, "__init__", init)
+        monkeypatch.setattr(ReachProcess, "outcome", outcome)
+
+
+def _closed(process: ReachProcess, pid: int) -> bool:
+    if process._child is not None:
+        return False
+    try:
+        os.waitpid(pid, os.WNOHANG)
+    except ChildProcessError:  # reaped: it is gone
+        return True
+    return False
+
+
+def test_a_run_checks_in_a_second_process_with_the_same_results(tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(reach_process.ENV_SWITCH, "0")
+    here = _train(tmp_path / "here", 40)
+    monkeypatch.setenv(reach_process.ENV_SWITCH, "1")
+    spy = _Spy(monkeypatch)
+    there = _train(tmp_path / "there", 40)
+    assert len(spy.made) == 1 and spy.outcomes > 0
+    a, b = load_policy(here.policy_path), load_policy(there.policy_path)
+    assert all(torch.equal(a.state_dicts["q_net"][k], b.state_dicts["q_net"][k]) for k in a.state_dicts["q_net"])
+    assert a.metadata["tensor_sha256"] == b.metadata["tensor_sha256"]
+    assert here.metrics_path.read_text() == there.metrics_path.read_text()  # episodes, validations
+    del here.summary["episodes_per_s"], there.summary["episodes_per_s"]
+    assert here.summary == there.summary and there.summary["reach_checks"] > 0  # the counters came back
+    assert spy.made[0].child_cpu_s is not None and spy.made[0].child_cpu_s > 0
+
+
+def test_the_child_ends_with_its_run_on_a_stop_and_on_an_error(tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(reach_process.ENV_SWITCH, "1")
+    spy = _Spy(monkeypatch)
+    stopped = _train(tmp_path / "stop", 100, callback=lambda p: p.episode < 5)
+    assert stopped.stopped and len(spy.made) == 1
+
+    def fail(progress: Progress) -> bool:
+        if progress.episode == 3:
+            raise RuntimeError("the callback failed")
+        return True
+
+    with pytest.raises(RuntimeError, match="the callback failed"):
+        _train(tmp_path / "error", 100, callback=fail)
+    assert len(spy.made) == 2
+    for process in spy.made:
+        assert _closed(process, process.pid)
+
+
+def test_the_child_answers_as_the_checker_here_does() -> None:
+    """Bit-identical results for position goals, a tool axis (orientation stage and hindsight feasibility
+    of a missed pose) and a two-goal task, checked in the same order here and in the child."""
+    catalog = load_catalog("hebi-x")
+    arm = Arrangement.from_names(catalog, ["X8-9", "X5-heavy-right-inside", "X8-9", "X5-link-0.25", "X5-4",
+                                           "X5-link-0.25", "X5-1", "gripper"])
+    tasks = [Task.single(Goal.parse([0.3, 0.1, 0.2])), Task.single(Goal.parse([0.9, 0.9, 0.9])),
+             Task.parse({"goals": [{"position": [0.25, 0.0, 0.15], "tool_axis": [0.0, 0.0, -1.0]}]}),
+             Task.parse({"goals": [{"position": [0.3, 0.1, 0.2]}, {"position": [0.1, 0.3, 0.2]}]})]
+    here = local_source(**SETTINGS)
+    with ReachProcess(catalog, **SETTINGS) as there:
+        for task in tasks:
+            (a, poses_a), (b, poses_b) = here.outcome(arm, task), there.outcome(arm, task)
+            assert a == b and np.array_equal(poses_a, poses_b)
+        assert here.reached(arm, Goal((0.3, 0.1, 0.2))) == there.reached(arm, Goal((0.3, 0.1, 0.2)))
+        assert here.counters() == there.counters() and here.counters()["reach_checks"] > 0
+    here.close()
+
+
+def test_a_failure_in_the_child_is_raised_here_and_a_dead_child_is_reported() -> None:
+    catalog = load_catalog("paper-mini")
+    process = ReachProcess(catalog, **SETTINGS)
+    with pytest.raises(ReachProcessError, match="failed during 'outcome'"):
+        process._call("outcome", "not slots", None)
+    assert process._child is None  # closed after a failure
+    process = ReachProcess(catalog, **SETTINGS)
+    assert process._child is not None
+    process._child.kill()
+    process._child.wait()
+    with pytest.raises(ReachProcessError, match="exited"):
+        process.counters()
+
+
+def test_the_child_exits_when_its_parent_closes_the_pipe() -> None:
+    process = ReachProcess(load_catalog("paper-mini"), **SETTINGS)
+    child = process._child
+    assert child is not None
+    process._requests.close()  # what the kernel does when the training process dies
+    assert child.wait(timeout=30) == 0
+    process._child = None
+
+
+def _train_in_daemon(out: str, answers: Any) -> None:
+    os.environ[reach_process.ENV_SWITCH] = "1"
+    result = train_dqn(catalog="paper-mini", episodes=15, seed=3, weights=Weights(), hyperparameters=FAST,
+                       out_dir=Path(out))
+    answers.put(load_policy(result.policy_path).metadata["tensor_sha256"])
+
+
+def test_a_daemonic_process_such_as_a_celery_child_can_start_the_child(tmp_path: Path,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """Celery's prefork children are daemonic and may not start multiprocessing children; Popen works."""
+    context = multiprocessing.get_context("spawn")
+    answers = context.Queue()
+    worker = context.Process(target=_train_in_daemon, args=(str(tmp_path / "daemon"), answers), daemon=True)
+    worker.start()
+    sha = answers.get(timeout=240)
+    worker.join(timeout=60)
+    assert worker.exitcode == 0
+    monkeypatch.setenv(reach_process.ENV_SWITCH, "0")
+    here = train_dqn(catalog="paper-mini", episodes=15, seed=3, weights=Weights(), hyperparameters=FAST,
+                     out_dir=tmp_path / "here")
+    assert load_policy(here.policy_path).metadata["tensor_sha256"] == sha
