@@ -133,11 +133,17 @@ def _massless_link(name: str) -> list[str]:
     ]
 
 
-def to_urdf(arrangement: Arrangement, robot_name: str = "armforge_arm") -> str:
-    """The URDF text of an arrangement. Deterministic: names and numbers come from the model only."""
+def to_urdf(arrangement: Arrangement, robot_name: str = "armforge_arm", *, visuals: bool = True) -> str:
+    """The URDF text of an arrangement. Deterministic: names and numbers come from the model only.
+
+    `visuals=False` leaves out the materials and `<visual>` elements: the same links, joints, inertials and
+    collision shapes, which is all a physics engine uses (the reach check loads this text: PyBullet parses
+    it in about 60 % of the time).
+    """
     lines = ['<?xml version="1.0"?>', f"<robot name={quoteattr(robot_name)}>"]
-    for group, rgba in COLOURS.items():
-        lines.append(f'  <material name="{group}"><color rgba="{vector_text(rgba)}"/></material>')
+    if visuals:
+        for group, rgba in COLOURS.items():
+            lines.append(f'  <material name="{group}"><color rgba="{vector_text(rgba)}"/></material>')
     lines += _massless_link(BASE_LINK)
     parent = BASE_LINK
     parent_origin: tuple[Sequence[float], Sequence[float]] = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
@@ -148,7 +154,7 @@ def to_urdf(arrangement: Arrangement, robot_name: str = "armforge_arm") -> str:
         shapes = _shapes(module, slot.values)
         lines.append(f"  <link name={quoteattr(child)}>")
         lines += _inertial(module.mass_for(slot.values), module.com_for(slot.values), shapes)
-        for tag in ("visual", "collision"):
+        for tag in ("visual", "collision") if visuals else ("collision",):
             for shape in shapes:
                 lines.append(f"    <{tag}>")
                 lines.append(f'      <origin xyz="{vector_text(shape[2])}" rpy="{vector_text(shape[3])}"/>')

@@ -11,6 +11,7 @@ orientation stage (armforge/reach/orientation.py); never the judge of a reach (P
 
 from __future__ import annotations
 
+import importlib
 import math
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -506,6 +507,33 @@ SMALL_SYSTEM = 64
 """`spd_solve` substitutes in plain Python up to this size and hands larger systems to LAPACK's LU."""
 
 
+def _lapack_cholesky() -> Callable[[np.ndarray], np.ndarray]:
+    """`np.linalg.cholesky` for a float64 (n, n) array: numpy's own LAPACK gufunc called without the wrapper's
+    Python checks (about half of its ~5 us on the fits' 12 x 12 systems), where this numpy has it (1.x: the
+    error hook passed as `extobj`), checked once against `np.linalg.cholesky`; else that function itself."""
+    try:
+        linalg = importlib.import_module("numpy.linalg.linalg")
+        extobj = linalg.get_linalg_error_extobj(linalg._raise_linalgerror_nonposdef)
+        gufunc = importlib.import_module("numpy.linalg._umath_linalg").cholesky_lo
+
+        def cholesky(a: np.ndarray) -> np.ndarray:
+            return gufunc(a, signature="d->d", extobj=extobj)  # type: ignore[no-any-return]
+
+        probe = np.array([[4.0, 2.0, 0.4], [2.0, 3.0, 0.1], [0.4, 0.1, 2.0]])
+        if not np.array_equal(cholesky(probe), np.linalg.cholesky(probe)):
+            return np.linalg.cholesky
+        try:
+            cholesky(np.array([[1.0, 2.0], [2.0, 1.0]]))
+        except np.linalg.LinAlgError:
+            return cholesky  # it refuses what is not positive definite, as np.linalg.cholesky does
+    except (ImportError, AttributeError, TypeError, ValueError):
+        pass
+    return np.linalg.cholesky
+
+
+_cholesky = _lapack_cholesky()
+
+
 def spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """x with a x = b for a symmetric positive definite `a` (n, n): numpy's Cholesky factor, then forward and
     back substitution in plain Python.
@@ -519,7 +547,7 @@ def spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     if n > SMALL_SYSTEM:
         return np.linalg.solve(a, b)
     try:
-        lower = np.linalg.cholesky(a).tolist()
+        lower = _cholesky(a).tolist()
     except np.linalg.LinAlgError:
         return np.linalg.solve(a, b)  # not positive definite after all: let LAPACK decide
     rhs = b.tolist()
@@ -569,7 +597,8 @@ def levenberg_marquardt(residual: Callable[[np.ndarray], np.ndarray], x0: np.nda
                 jac[:, i] = (residual(xi) - r) / step
         used += jac_cost
         jtj, jtr = jac.T @ jac, jac.T @ r
-        scale = np.diag(np.diag(jtj) + 1e-9)
+        scale = np.zeros((n, n))  # the diagonal of jtj (+ 1e-9), as np.diag(np.diag(jtj) + 1e-9) but cheaper
+        scale.flat[::n + 1] = jtj.flat[::n + 1] + 1e-9
         while used < max_evaluations:
             trial = np.minimum(np.maximum(x - solve(jtj + damping * scale, jtr), low), high)
             r_trial = residual(trial)

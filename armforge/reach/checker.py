@@ -244,14 +244,15 @@ class ReachChecker:
         return out
 
     def _arm_body(self, arrangement: Arrangement) -> _Body:
-        """The loaded body of an arrangement. Its URDF (a few ms of text) is made once per arrangement:
+        """The loaded body of an arrangement: its URDF without the visual elements (`to_urdf(visuals=False)`:
+        the same links, joints, inertials and collision shapes, parsed faster), made once per arrangement:
         the memo is keyed by the catalog object's identity and the slots, and holds the catalog so that
         identity cannot be reused while the entry lives."""
         memo_key = (id(arrangement.catalog), arrangement.slots)
         memo = self._urdf_keys.get(memo_key)
         if memo is not None and memo[1] in self._bodies:
             return self._bodies[memo[1]]
-        urdf = to_urdf(arrangement)
+        urdf = to_urdf(arrangement, visuals=False)
         body = self._body(urdf)
         if len(self._urdf_keys) >= _URDF_MEMO_ENTRIES:
             self._urdf_keys.clear()

@@ -9,6 +9,7 @@ from armforge.arrangement import Arrangement, Slot, allowed_next
 from armforge.catalog import load_catalog
 from armforge.kinematics import end_effector_position, max_reach_m
 from armforge.reach import ReachChecker
+from armforge.task import Task
 from armforge.urdf import END_EFFECTOR_LINK, joint_names, link_name, to_urdf, urdf_file
 
 HEBI = load_catalog("hebi-x")
@@ -121,3 +122,22 @@ def test_urdf_file_is_content_addressed_and_written_once(tmp_path: Path):
     mtime = a.stat().st_mtime_ns
     assert urdf_file(short, tmp_path) == a and a.stat().st_mtime_ns == mtime  # not rewritten
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([a.name, b.name])  # no temporary left
+
+
+def test_urdf_without_visuals_is_the_same_robot_and_checks_the_same():
+    # The reach check loads the URDF without visuals: the same text but for the <visual> elements and the
+    # materials, and the same reach result as a check of the full URDF.
+    arm = Arrangement.from_names(HEBI, ["X5-4", "X5-light-left", "X5-9", ("X5-link", (0.31, 0.4)), "X5-1",
+                                        "X5-heavy-right-inside", "X5-1", "gripper"])
+    full, bare = to_urdf(arm), to_urdf(arm, visuals=False)
+    root, stripped = ET.fromstring(full), ET.fromstring(bare)
+    assert stripped.findall(".//visual") == [] and stripped.findall("material") == []
+    for element in [*root.findall("material"), *root.findall(".//visual")]:
+        for parent in root.iter():
+            if element in list(parent):
+                parent.remove(element)
+    assert ET.tostring(root) == ET.tostring(stripped)
+    with ReachChecker() as checker:
+        for goal in (Task.parse([0.25, 0.1, 0.3]), Task.parse({"goals": [{"position": [0.1, -0.3, 0.2],
+                                                                          "tool_axis": [0, 0, -1]}]})):
+            assert checker.check(arm, goal) == checker.check(arm, goal, urdf=full)

@@ -52,3 +52,15 @@ def test_compiled_chains_of_one_shape_share_code_but_not_constants() -> None:
     assert a.compiled().pose(x) == tuple(a.pose_floats(x)[:2])
     assert b.compiled().pose(x) == tuple(b.pose_floats(x)[:2])
     assert a.compiled().pose(x) != b.compiled().pose(x)
+
+
+def test_cholesky_is_numpys_and_refuses_what_is_not_positive_definite() -> None:
+    from armforge.reach.chain import _cholesky
+
+    rng = np.random.default_rng(2)
+    for n in (1, 5, 12, 30):
+        a = rng.normal(size=(n + 3, n))
+        spd = a.T @ a + 1e-3 * np.eye(n)
+        assert np.array_equal(_cholesky(spd), np.linalg.cholesky(spd))
+    with pytest.raises(np.linalg.LinAlgError):
+        _cholesky(np.array([[1.0, 2.0], [2.0, 1.0]]))
