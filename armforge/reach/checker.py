@@ -207,9 +207,8 @@ class ReachChecker:
         if self._client is None or self._pid != os.getpid():
             with stdout_to_stderr():
                 import pybullet
-                from pybullet_utils.bullet_client import BulletClient
 
-                self._client = BulletClient(connection_mode=pybullet.DIRECT)
+                self._client = _bullet_client(pybullet.DIRECT)
             self._pid = os.getpid()
             self._bodies = {}
             self._prepare_world()
@@ -521,6 +520,21 @@ class ReachChecker:
 
 
 _URDF_MEMO_ENTRIES = 4096
+
+
+def _bullet_client(mode: int) -> Any:
+    """A pybullet_utils BulletClient whose functions, each bound to its client id, are made once: the stock
+    client makes a new `functools.partial` on every attribute access (~1 us; a design makes thousands)."""
+    from pybullet_utils.bullet_client import BulletClient
+
+    class _Client(BulletClient):  # type: ignore[misc]
+        def __getattr__(self, name: str) -> Any:
+            attribute = super().__getattr__(name)
+            if name != "disconnect":  # the stock client marks itself disconnected on that access
+                self.__dict__[name] = attribute
+            return attribute
+
+    return _Client(connection_mode=mode)
 
 
 def _urdf_key(urdf: str) -> str:

@@ -200,3 +200,12 @@ def test_stdout_to_stderr_flushes_the_c_library_buffer():
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == '{"ok": 1}\n'
     assert "argv[0]=" in proc.stderr
+
+
+def test_checker_client_binds_each_function_once_and_still_disconnects():
+    checker = ReachChecker()
+    p = checker._p()
+    assert p.getNumBodies is p.getNumBodies  # made once, not a new partial per access
+    assert p.getNumBodies() >= 1  # the floor
+    checker.close()
+    assert p._client == -1  # disconnect still reaches the stock client
