@@ -13,7 +13,7 @@ Sound reductions (each removes only arrangements that provably cannot beat the a
 - `armforge.reach.bounds.reach_excluded`: the tool cannot come within the tolerance of the goal for any
   joint angles (the annulus about the first joint's fixed axis; exact with one joint).
 - Prefix bound: the same test with every still-free slot allowed the longest module offset.
-- Swept bound (`swept_excluded`, prefixes and complete arms with two joints or more): the first two
+- Swept bound (`swept_excluded`, complete arms with two joints or more): the first two
   joints fix a surface. The third joint's origin (with two joints: the prefix's end or the tool) turns
   on a circle about the second joint's axis, and that circle about the first axis; for each angle of
   the second joint the closest and farthest the point comes to the goal over the first joint's angle are
@@ -21,6 +21,9 @@ Sound reductions (each removes only arrangements that provably cannot beat the a
   so sampling the circle and refining only the intervals that could still come close proves a miss
   (exact for two joints up to the sampling slack; the annulus test of the chain after the third joint
   then bounds the rest as above). On paper-mini most reach checks had been two-joint arms that miss.
+- Budget (only with `max_cost`, the cost of an arm known or expected to reach): a prefix may add only
+  modules within the remaining budget, so its free reach is at most the end-effector's offset plus the
+  budget times the best offset per unit of cost of the other modules (`_budget_reach_m`).
 - Axis bounds (complete arrangements, goals with a tool axis or an orientation): `bounds.cone_excluded`,
   the tool axis cannot turn within the tolerance of the required axis at all (each joint axis keeps a
   fixed angle to the one before); `bounds.wrist_excluded`, the last joint's origin is rigid in the tool
@@ -305,6 +308,17 @@ def node_of(arrangement: Arrangement, goals: Sequence[np.ndarray]) -> _Node:
     return node
 
 
+def bounds_exclude(arrangement: Arrangement, task: Task) -> bool:
+    """True when one of exact search's sound bounds proves that the complete `arrangement` misses a goal of
+    `task` (its position: the annulus and swept bounds; its tool axis: the axis bounds), without IK."""
+    tolerance = task.tolerance_m
+    node = node_of(arrangement, [g.array for g in task.goals])
+    if node.excluded(tolerance) or node.swept_excluded(tolerance):
+        return True
+    axis_goals = [g for g in task.goals if g.required_axis is not None]
+    return bool(axis_goals) and _axis_excluded(arrangement, axis_goals, tolerance)
+
+
 SWEPT_SAMPLES = 64
 """Samples of the second joint's angle at the swept bound's first level."""
 SWEPT_SPLIT = 8
@@ -371,7 +385,8 @@ def _lipschitz_min_at_least(values: Callable[[np.ndarray], np.ndarray], bound: f
 def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT_WEIGHTS, *,
                  cache: ReachCache | None = None, config: ExactConfig | None = None,
                  rng: np.random.Generator | None = None,
-                 screen: Callable[[Arrangement], bool] | None = None) -> SearchResult:
+                 screen: Callable[[Arrangement], bool] | None = None,
+                 max_cost: float | None = None) -> SearchResult:
     """The cheapest arrangement of `catalog` that reaches every goal of the task feasibly, with its proof
     and IK calls.
 
@@ -380,7 +395,10 @@ def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT
     None). `screen`: when given, a complete arrangement is reach-checked only if
     `screen(arrangement)` is True (a learned filter, armforge.designers.policy_search); the others are
     skipped without IK and the result is then no longer a proof (`proven` is False once anything was
-    screened out).
+    screened out). `max_cost`: only arms costing at most this are searched (e.g. the cost of an arm known to
+    reach): a prefix is then also dropped when the reach its remaining budget can buy (`_budget_reach_m`)
+    cannot bring it to some goal; when no arm within it reaches, the answer is the cheapest arm (a miss)
+    and `proven` is False.
     """
     start = time.perf_counter()
     config = config or ExactConfig()
@@ -402,6 +420,7 @@ def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT
     actuators = [costs[i] for i in catalog.in_group("actuator") if usable[i]]
     ends = [costs[i] for i in catalog.in_group("end_effector") if usable[i]]
     cost_cap = 1.0 + min(actuators) + min(ends)
+    budget_reach = None if max_cost is None else _budget_reach_m(catalog, costs, transforms, usable)
 
     root = _Node((), np.eye(4))
     queue: list[tuple[float, tuple[int, ...], _Node]] = [(0.0, (), root)]
@@ -416,6 +435,9 @@ def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT
     while queue:
         cost, _, node = heapq.heappop(queue)
         if cost >= cost_cap:
+            break
+        if max_cost is not None and cost > max_cost + 1e-12:
+            proven = False
             break
         if node.indices and catalog.modules[node.indices[-1]].is_end_effector:
             arrangement = Arrangement(catalog, tuple(Slot(i) for i in node.indices))
@@ -455,13 +477,20 @@ def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT
         expansions += 1
         free = catalog.max_modules - len(node.indices) - 1
         for j in np.flatnonzero(allowed_next(catalog, node.indices) & usable):
-            child = node.extend(int(j), catalog.modules[j], transforms[j], targets)
-            if (config.prune and not catalog.modules[j].is_end_effector
-                    and child.excluded(tolerance, free * reach_per_slot)):
-                prefixes_excluded += 1
+            if max_cost is not None and cost + costs[j] > max_cost + 1e-12:
                 continue
+            child = node.extend(int(j), catalog.modules[j], transforms[j], targets)
+            if config.prune and not catalog.modules[j].is_end_effector:
+                free_reach = free * reach_per_slot
+                if budget_reach is not None and max_cost is not None:
+                    free_reach = min(free_reach, budget_reach(max_cost - cost - costs[j], free))
+                if free_reach < 0.0 or child.excluded(tolerance, free_reach):
+                    prefixes_excluded += 1
+                    continue
             heapq.heappush(queue, (cost + costs[j], child.indices, child))
 
+    if answer is None and max_cost is not None and max_cost < cost_cap:
+        proven = False  # arms dearer than max_cost (and below the cap) were never searched
     if answer is None:
         # Nothing below the cap reaches (or a limit stopped us): the cheapest arrangement scores best.
         answer = cheapest_miss[1] if cheapest_miss is not None else _cheapest(catalog, costs, usable)
@@ -485,6 +514,31 @@ def exact_search(catalog: Catalog, goal: Task | Goal, weights: Weights = DEFAULT
     result_obj.ik_calls = cache.ik_calls - ik_before
     result_obj.seconds = time.perf_counter() - start
     return result_obj
+
+
+def _budget_reach_m(catalog: Catalog, costs: Sequence[float], transforms: Sequence[np.ndarray],
+                    usable: np.ndarray) -> Callable[[float, int], float]:
+    """(budget, free slots) -> an upper bound (m) on how far modules costing at most `budget` in all, in at most
+    that many slots and ending with an end-effector, can carry the tool beyond a prefix's end (-1: none fits).
+
+    Each module adds at most its offset, and a non-end-effector at most offset / cost per unit of cost."""
+    offsets = [float(np.linalg.norm(t[:3, 3])) for t in transforms]
+    ends = [i for i in catalog.in_group("end_effector") if usable[i]]
+    others = [i for i in np.flatnonzero(usable) if not catalog.modules[i].is_end_effector]
+    min_end_cost, end_offset = min(costs[i] for i in ends), max(offsets[i] for i in ends)
+    longest = max((offsets[i] for i in others), default=0.0)
+    ratio = max((offsets[i] / costs[i] if costs[i] > 0 else math.inf for i in others), default=0.0)
+
+    def reach(budget: float, slots: int) -> float:
+        left = budget - min_end_cost
+        if left < -1e-12 or slots < 1:
+            return -1.0
+        extra = max(0, slots - 1) * longest
+        if math.isfinite(ratio):
+            extra = min(extra, max(0.0, left) * ratio)
+        return end_offset + extra
+
+    return reach
 
 
 def _first_miss(cache: ReachCache, arrangement: Arrangement, subtasks: Sequence[Task],

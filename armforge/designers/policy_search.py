@@ -103,10 +103,19 @@ class BeamConfig:
     every arrangement (exact_search) that reach-checks only those the policy predicts reach:
     the learned value function as a filter on the exact search (measured on paper-mini: 1.9 % below the
     optimum with 54 IK calls per design, against 11 % for the beam proposals)."""
-    screen_threshold: float = 0.5
-    """Predicted reach an arm needs to be reach-checked by the screened uniform-cost search."""
+    screen_threshold: float | None = None
+    """Predicted reach an arm needs to be reach-checked by the screened uniform-cost search (None: every arm
+    the sound bounds keep is checked). Chosen on 60 validation goals (scripts/tune_screen.py, with
+    screen_estimate): None 0 % gap to exact, 2.15 IK calls per design (exact's 2.15); 0.05 / 0.1 / 0.2 /
+    0.5 lost the optimum on 1 / 4 / 9 / 11 of them and spent 2.35-5.4 IK calls: with exact search's
+    swept bound, an arm the bounds keep nearly always reaches, and the screen skipped optima."""
     screen_max_checks: int = 60
     """Reach checks the screened uniform-cost search may spend before it settles."""
+    screen_estimate: bool = True
+    """Bound the screened uniform-cost search by the cost of the cheapest of the policy's own arms (greedy,
+    beams, shortened) that the sound bounds keep and the screen passes; the search runs without the bound
+    only when nothing within it reaches. On 60 validation goals: the same designs, median CPU per design
+    0.27 -> 0.038 s (exact search 0.25 s; load 2.8-3.0)."""
     task_fit: FitConfig = field(default_factory=lambda: FitConfig(starts=4, max_evaluations=40))
     """Effort of each fit for a task with several goals or an orientation requirement (more starts: the
     fit with shared links and turned tools has more local minima; measured on the validation suites)."""
@@ -574,32 +583,57 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
 def _screened_uniform_cost(policy: QPolicy, task: Task, weights: Weights, *, cache: ReachCache,
                            config: BeamConfig, greedy_arms: list[Arrangement], candidates: int,
                            start: float) -> PolicySearchResult:
-    """The greedy arms, then the cheapest arm the policy predicts to reach that the reach check confirms."""
+    """The cheapest arm the reach check confirms among those the policy predicts to reach, found by a
+    uniform-cost search (exact_search with the policy as a screen) bounded by the policy's own proposals.
+
+    The policy's arms (its greedy rollouts and beams, shortened, with cheapest twins) that the sound
+    bounds keep and the screen passes give an estimate of the optimum's cost; the search first runs within
+    that cost (its prefixes limited to the reach the remaining budget can buy, `exact_search`'s
+    `max_cost`), and only when nothing there reaches, without it. The greedy arms are verified last, when
+    neither search found an arm, so the result is never worse than the greedy designer's.
+    """
+    from armforge.designers.exact_search import bounds_exclude  # the sound bounds, as exact search applies them
+
     ik_before = cache.ik_calls
     goal_lists = [list(g.position_m) for g in task.goals]
-    best: Arrangement | None = None
-    checks = 0
-    for greedy in greedy_arms:
-        checks += 1
-        result = cache.check_task(greedy, task, until_miss=True)
-        for _ in range(config.strengthen):
-            miss = _first_miss(result)
-            stronger = None if miss is None else stronger_twins(greedy, miss, task, weights)
-            if stronger is None:
+    threshold = config.screen_threshold
+
+    def predicted(a: Arrangement) -> float:
+        return min(predicted_reach(policy, a, g) for g in goal_lists)
+
+    screen = None if threshold is None else (lambda a: predicted(a) > threshold)
+    search = ExactConfig(max_checks=config.screen_max_checks, refine=False)
+    limit: float | None = None
+    if config.screen_estimate:
+        arms = list(greedy_arms)
+        for g in goal_lists:
+            arms += [a for _, a in beam_candidates(policy, g, weights, config.width)]
+        max_modules = int(getattr(policy, "max_modules", policy.catalog.max_modules))
+        derived = proposals(arms, weights, shorten=True, cheapest_equivalents=True, max_modules=max_modules)
+        for a in sorted(derived, key=weights.cost):
+            if not bounds_exclude(a, task) and (screen is None or screen(a)):
+                limit = weights.cost(a)
                 break
-            greedy = stronger
+    found = exact_search(policy.catalog, task, weights, cache=cache, config=search, screen=screen, max_cost=limit)
+    checks = found.checked + 1
+    if not found.evaluation.reach.reached and limit is not None:
+        found = exact_search(policy.catalog, task, weights, cache=cache, config=search, screen=screen)
+        checks += found.checked + 1
+    best = found.evaluation.arrangement if found.evaluation.reach.reached else None
+    if best is None:
+        for greedy in greedy_arms:
             checks += 1
             result = cache.check_task(greedy, task, until_miss=True)
-        if result.reached and (best is None or weights.cost(greedy) < weights.cost(best)):
-            best = greedy
-    found = exact_search(policy.catalog, task, weights, cache=cache,
-                         config=ExactConfig(max_checks=config.screen_max_checks, refine=False),
-                         screen=lambda a: min(predicted_reach(policy, a, g) for g in goal_lists)
-                         > config.screen_threshold)
-    checks += found.checked + 1
-    if found.evaluation.reach.reached and (best is None or weights.cost(found.evaluation.arrangement)
-                                           < weights.cost(best)):
-        best = found.evaluation.arrangement
+            for _ in range(config.strengthen):
+                miss = _first_miss(result)
+                stronger = None if miss is None else stronger_twins(greedy, miss, task, weights)
+                if stronger is None:
+                    break
+                greedy = stronger
+                checks += 1
+                result = cache.check_task(greedy, task, until_miss=True)
+            if result.reached and (best is None or weights.cost(greedy) < weights.cost(best)):
+                best = greedy
     chosen = best if best is not None else (greedy_arms[0] if greedy_arms else found.evaluation.arrangement)
     evaluation = evaluate(chosen, task, weights, cache=cache)
     return PolicySearchResult(evaluation, candidates, checks, cache.ik_calls - ik_before,

@@ -11,9 +11,10 @@ import pytest
 
 from armforge.arrangement import Arrangement, Slot, allowed_next
 from armforge.catalog import Catalog, load_catalog
-from armforge.designers.exact_search import ExactConfig, exact_search, node_of
+from armforge.designers.exact_search import ExactConfig, SearchResult, exact_search, node_of
 from armforge.goal import Goal
 from armforge.kinematics import end_effector_position, frames
+from armforge.objective import Weights
 from armforge.reach import ReachCache, ReachChecker
 
 TOLERANCE_M = 0.02
@@ -106,3 +107,21 @@ def test_the_swept_bound_saves_paper_minis_misses(checker: ReachChecker) -> None
     assert result.evaluation.arrangement.n_joints == 2
     assert result.checked <= 2
     assert result.ik_calls < 40  # 1,171 before the swept bound (80 cheaper arms checked)
+
+
+def test_a_cost_limit_keeps_the_answer_and_its_proof_and_expands_less(checker: ReachChecker) -> None:
+    catalog = load_catalog("paper-mini")
+    goal = Goal((0.09614405478133403, 0.33942587094233645, 0.30692818897248647))
+    config = ExactConfig(refine=False)
+
+    def run(max_cost: float | None) -> SearchResult:
+        return exact_search(catalog, goal, cache=ReachCache(checker, rng=np.random.default_rng(0)), config=config,
+                            max_cost=max_cost)
+
+    free = run(None)
+    optimum = Weights().cost(free.evaluation.arrangement)
+    limited = run(optimum)
+    assert limited.proven and limited.evaluation.arrangement.names == free.evaluation.arrangement.names
+    assert limited.expansions < free.expansions / 3
+    below = run(optimum - 1e-3)  # nothing that cheap reaches: the cheapest arm (a miss), and no proof
+    assert not below.proven and not below.evaluation.reach.reached

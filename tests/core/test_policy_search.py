@@ -199,3 +199,30 @@ def test_more_bracket_swaps_are_fitted_after_a_first_success_on_a_multi_goal_tas
     assert found.reached and found.evaluation.arrangement.n_joints <= 3 and found.evaluation.objective > 0.7
     with pytest.raises(ConfigError, match="fits after success"):
         BeamConfig(bracket_fits_after_success=-1)
+
+
+def test_the_screened_search_within_its_own_arms_cost_finds_exacts_optimum(monkeypatch: pytest.MonkeyPatch) -> None:
+    """On paper-mini the search runs within the cost of the policy's cheapest arm that the sound bounds keep
+    (screen_estimate); on validation goals it returns exact search's proven optimum, and when that estimate is
+    too low (every proposal kept, so the cheapest is a miss) the unbounded search behind it still does."""
+    import armforge.designers.exact_search as exact_module
+    from armforge.designers import resolve_policy
+    from armforge.designers.facade import load_designer
+    from armforge.designers.policy_search import BeamConfig, policy_search
+    from armforge.experiments.streams import stream
+    from armforge.reach import ReachCache
+
+    mini = load_catalog("paper-mini")
+    policy, _ = load_designer(resolve_policy("paper-mini-dqn")[1], mini)
+    for g in stream("validation").goals(3):
+        goal = Goal.parse(g)
+        exact = exact_module.exact_search(mini, goal, cache=ReachCache(rng=np.random.default_rng(0)))
+        estimated = policy_search(policy, goal, cache=ReachCache(rng=np.random.default_rng(0)))
+        unbounded = policy_search(policy, goal, cache=ReachCache(rng=np.random.default_rng(0)),
+                                  config=BeamConfig(screen_estimate=False))
+        assert exact.proven
+        assert estimated.objective == pytest.approx(exact.objective) == unbounded.objective
+        with monkeypatch.context() as patch:
+            patch.setattr(exact_module, "bounds_exclude", lambda arrangement, task: False)
+            too_low = policy_search(policy, goal, cache=ReachCache(rng=np.random.default_rng(0)))
+        assert too_low.objective == pytest.approx(exact.objective)
