@@ -37,7 +37,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from armforge.arrangement import Arrangement
+from armforge.arrangement import Arrangement, Slot
 from armforge.catalog import Catalog, load_catalog
 from armforge.errors import ConfigError, PolicyError
 from armforge.goal import Goal
@@ -595,6 +595,9 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
             before, total_steps = total_steps, total_steps + len(active)
             if len(learner.buffer) >= config.learning_starts:
                 updating.start(total_steps // config.train_every - before // config.train_every)
+            for i, action in actions:  # the checks of the arms this step finishes start now, side by side
+                if cat.modules[action].is_end_effector:
+                    reach.prefetch(Arrangement(cat, (*envs[i].arrangement.slots, Slot(action))), envs[i].task)
             for i, action in actions:
                 ended = vector.step(i, action, action)
                 if ended is not None:

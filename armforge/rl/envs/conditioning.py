@@ -51,7 +51,9 @@ from armforge.task import MAX_GOALS, Task
 
 class TaskReachSource(Protocol):
     """What a conditioned environment asks of the reach check of its finished arms (`ScreenedReach` in
-    this process, or `armforge.rl.reach_process.ReachProcess` in a second one)."""
+    this process, or `armforge.rl.reach_process.ReachPool`, its checks in child processes)."""
+
+    def prefetch(self, arrangement: Arrangement, task: Task) -> None: ...
 
     def outcome(self, arrangement: Arrangement, task: Task) -> tuple[TaskReach, np.ndarray]: ...
 
@@ -66,9 +68,9 @@ class ScreenedReach:
     """reach(A, T) of finished arms for tasks: the sound bound first, then the shared ReachCache.
 
     Counters: `screened` (goals excluded by the bound, no PyBullet), and the cache's own (`counters`).
-    A training run reaches it directly or through `armforge.rl.reach_process.ReachProcess` (the same
-    calls, in the same order, in a second process): `outcome`, `reached`, `counters` and `close` are
-    what both offer.
+    A training run uses it directly or through `armforge.rl.reach_process.ReachPool` (this object, its
+    checker's work done in child processes): `prefetch`, `outcome`, `reached`, `counters` and `close`
+    are what both offer.
     """
 
     def __init__(self, cache: ReachCache) -> None:
@@ -89,6 +91,9 @@ class ScreenedReach:
             else:
                 results.append(self.cache.check(arrangement, sub))
         return TaskReach(tuple(results), len(task.goals))
+
+    def prefetch(self, arrangement: Arrangement, task: Task) -> None:
+        """Nothing: checks here run when `outcome` asks (a `ReachPool` starts them in its children)."""
 
     def outcome(self, arrangement: Arrangement, task: Task) -> tuple[TaskReach, np.ndarray]:
         """(every goal's result, the achieved poses (MAX_GOALS, POSE_FEATURES) for hindsight: the checked
