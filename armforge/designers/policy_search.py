@@ -606,8 +606,11 @@ def _screened_uniform_cost(policy: QPolicy, task: Task, weights: Weights, *, cac
     limit: float | None = None
     if config.screen_estimate:
         arms = list(greedy_arms)
-        for g in goal_lists:
-            arms += [a for _, a in beam_candidates(policy, g, weights, config.width)]
+        # A task-bound policy reads neither the goal nor the weights argument: one beam, in its own Q units.
+        bound_to_task = _bound_to_task(policy)
+        beam_weights: Weights = getattr(policy, "weights", weights) if bound_to_task else weights
+        for g in goal_lists[:1] if bound_to_task else goal_lists:
+            arms += [a for _, a in beam_candidates(policy, g, beam_weights, config.width)]
         max_modules = int(getattr(policy, "max_modules", policy.catalog.max_modules))
         derived = proposals(arms, weights, shorten=True, cheapest_equivalents=True, max_modules=max_modules)
         for a in sorted(derived, key=weights.cost):
