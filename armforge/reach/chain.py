@@ -6,7 +6,8 @@ tool position costs a few matrix-vector products. Its variables are x = (joint a
 (extension m, twist rad) per free link); `fix_links` freezes the links at their own values, leaving
 the joint angles. Used by the link fit (armforge/designers/link_fit.py) and by the reach check's
 orientation stage (armforge/reach/orientation.py); never the judge of a reach (PyBullet's FK is).
-`levenberg_marquardt` is the bounded solver both use.
+`levenberg_marquardt` is the bounded solver both use. Their hot path is `Chain.compiled`: `pose_floats` and
+`jacobian_floats` as generated straight-line Python, the same numbers (`CompiledPose`).
 """
 
 from __future__ import annotations
