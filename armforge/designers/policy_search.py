@@ -115,7 +115,7 @@ class BeamConfig:
     """Bound the screened uniform-cost search by the cost of the cheapest of the policy's own arms (greedy,
     beams, shortened) that the sound bounds keep and the screen passes; the search runs without the bound
     only when nothing within it reaches. On 60 validation goals: the same designs, median CPU per design
-    0.27 -> 0.038 s (exact search 0.25 s; load 2.8-3.0)."""
+    0.211 -> 0.036 s (exact search 0.266 s; load 2.5-3.0)."""
     task_fit: FitConfig = field(default_factory=lambda: FitConfig(starts=4, max_evaluations=40))
     """Effort of each fit for a task with several goals or an orientation requirement (more starts: the
     fit with shared links and turned tools has more local minima; measured on the validation suites)."""
