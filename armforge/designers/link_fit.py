@@ -179,8 +179,8 @@ def fit_task(topology: Arrangement, task: Task, *, rng: np.random.Generator, con
     def goal_x(x: np.ndarray, k: int) -> list[float]:
         return x[k * nj:(k + 1) * nj].tolist() + x[ng * nj:].tolist()
 
-    # Per goal: its slice of x, the chain's generated pose and Jacobian (with the goal's axis rows).
-    compiled = [(k * nj, (k + 1) * nj, chain.compiled(spec[1])) for k, spec in enumerate(specs)]
+    # Per goal: the slice of x holding its joint angles; the chain's generated pose (`Chain.compiled`).
+    slices = [(k * nj, (k + 1) * nj) for k in range(ng)]
     pose = chain.compiled().pose
 
     def residual(x: np.ndarray) -> np.ndarray:
@@ -189,7 +189,7 @@ def fit_task(topology: Arrangement, task: Task, *, rng: np.random.Generator, con
         values = x.tolist()
         links = values[ng * nj:]
         out: list[float] = []
-        for (start, stop, _), (target, columns, wanted, scale) in zip(compiled, specs, strict=True):
+        for (start, stop), (target, columns, wanted, scale) in zip(slices, specs, strict=True):
             pos, rot = pose(values[start:stop] + links)
             out += [pos[0] - target[0], pos[1] - target[1], pos[2] - target[2]]
             for c, w in zip(columns, wanted, strict=True):
@@ -199,20 +199,19 @@ def fit_task(topology: Arrangement, task: Task, *, rng: np.random.Generator, con
 
     penalty_rows = [[penalty if c == ng * nj + 2 * k else 0.0 for c in range(width)] for k in range(nl)]
 
+    # Each goal's Jacobian rows: zeros but for its own joint angles' columns and the shared links' (the axis
+    # rows scaled as in the residual); then the penalty rows.
+    row_makers = [chain.jacobian_rows(spec[1], start, ng * nj - stop, spec[3])
+                  for (start, stop), spec in zip(slices, specs, strict=True)]
+
     def jacobian(x: np.ndarray) -> np.ndarray:
-        # Each goal's rows: zeros but for its own joint angles' columns and the shared links' (the axis
-        # rows scaled as in the residual), then the penalty rows.
         nonlocal evaluations
         evaluations += 1
         values = x.tolist()
         links = values[ng * nj:]
         rows: list[list[float]] = []
-        for (start, stop, fast), (_, _, _, scale) in zip(compiled, specs, strict=True):
-            before, after = [0.0] * start, [0.0] * (ng * nj - stop)
-            for i, row in enumerate(fast.pose_jacobian(values[start:stop] + links)[2]):
-                if i >= 3:
-                    row = [v * scale for v in row]
-                rows.append(before + row[:nj] + after + row[nj:])
+        for (start, stop), make_rows in zip(slices, row_makers, strict=True):
+            rows += make_rows(values[start:stop] + links)
         return np.array(rows + penalty_rows)
 
     def errors(x: np.ndarray) -> tuple[float, bool]:

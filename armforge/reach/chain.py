@@ -100,6 +100,7 @@ class Chain:
         self._fast_steps = [(kind, tuple(float(v) for v in r.ravel()), tuple(float(v) for v in p))
                             for kind, r, p in steps]
         self._compiled: dict[tuple[int, ...], CompiledPose] = {}
+        self._rows: dict[tuple[object, ...], Callable[[Sequence[float]], list[list[float]]]] = {}
 
     def compiled(self, columns: tuple[int, ...] = ()) -> CompiledPose:
         """`pose_floats` and `jacobian_floats` of this chain as generated straight-line Python (`CompiledPose`),
@@ -107,6 +108,19 @@ class Chain:
         found = self._compiled.get(columns)
         if found is None:
             found = self._compiled[columns] = CompiledPose(self.n_joints, self._fast_steps, columns)
+        return found
+
+    def jacobian_rows(self, columns: tuple[int, ...], before: int, after: int,
+                      scale: float) -> Callable[[Sequence[float]], list[list[float]]]:
+        """A generated function of x (as `CompiledPose.pose_jacobian`) giving only the Jacobian's rows, each as a
+        wider row: `before` zeros, the joint angles' columns, `after` zeros, the links' columns; the axis rows
+        (those after the first 3) multiplied by `scale`. The rows of one goal in the task fit's Jacobian, whose
+        joint angles are one goal's among several (the same numbers as laying out `pose_jacobian`'s rows)."""
+        key = (columns, before, after, scale)
+        found = self._rows.get(key)
+        if found is None:
+            shape, constants = _shape(self._fast_steps)
+            found = self._rows[key] = _factory(self.n_joints, shape, columns, True, (before, after))(*constants, scale)
         return found
 
     def tip(self, x: np.ndarray) -> np.ndarray:
@@ -326,12 +340,12 @@ def _shape(steps: Steps) -> tuple[tuple[tuple[int, str], ...], list[float]]:
 
 
 def _factory(n_joints: int, shape: tuple[tuple[int, str], ...], columns: tuple[int, ...],
-             jacobian: bool) -> Callable[..., Any]:
-    key = (n_joints, shape, columns, jacobian)
+             jacobian: bool, layout: tuple[int, int] | None = None) -> Callable[..., Any]:
+    key = (n_joints, shape, columns, jacobian, layout)
     found = _FACTORIES.get(key)
     if found is None:
         namespace: dict[str, Any] = {"_cos": math.cos, "_sin": math.sin}
-        exec(_factory_source(n_joints, shape, columns, jacobian=jacobian), namespace)  # noqa: S102
+        exec(_factory_source(n_joints, shape, columns, jacobian=jacobian, layout=layout), namespace)  # noqa: S102
         if len(_FACTORIES) >= _FACTORY_ENTRIES:
             _FACTORIES.clear()
         found = _FACTORIES[key] = namespace["factory"]
@@ -403,9 +417,11 @@ def _sub(a: _Value, b: _Value) -> _Value:
 
 
 def _factory_source(n_joints: int, shape: tuple[tuple[int, str], ...], columns: tuple[int, ...], *,
-                    jacobian: bool) -> str:
+                    jacobian: bool, layout: tuple[int, int] | None = None) -> str:
     """The source of `factory(*constants)`, which returns the generated function for one chain (see
-    `CompiledPose`): statement by statement what `pose_floats` and, with `jacobian`, `jacobian_floats` compute."""
+    `CompiledPose`): statement by statement what `pose_floats` and, with `jacobian`, `jacobian_floats` compute.
+    With `layout` (zeros before, after the joint angles' columns; `Chain.jacobian_rows`) the function returns
+    the Jacobian's rows only, laid out so and the axis rows multiplied by `factory`'s last parameter, `scale`."""
     prelude: list[str] = []
     lines: list[str] = []
     count = 0
@@ -498,7 +514,16 @@ def _factory_source(n_joints: int, shape: tuple[tuple[int, str], ...], columns: 
                 rows[base][col] = bind(_add(rows[base][col], _sub(_mul(w[1], v[2]), _mul(w[2], v[1]))))
                 rows[base + 1][col] = bind(_add(rows[base + 1][col], _sub(_mul(w[2], v[0]), _mul(w[0], v[2]))))
                 rows[base + 2][col] = bind(_add(rows[base + 2][col], _sub(_mul(w[0], v[1]), _mul(w[1], v[0]))))
-        result += ", [" + ", ".join(f"[{', '.join(_text(v) for v in row)}]" for row in rows) + "]"
+        if layout is None:
+            result += ", [" + ", ".join(f"[{', '.join(_text(v) for v in row)}]" for row in rows) + "]"
+        else:
+            parameters.append("scale")
+            before, after = ["0.0"] * layout[0], ["0.0"] * layout[1]
+            laid = []
+            for i, row in enumerate(rows):
+                texts = [_text(v) if i < 3 or v is None else f"({_text(v)} * scale)" for v in row]
+                laid.append(f"[{', '.join([*before, *texts[:n_joints], *after, *texts[n_joints:]])}]")
+            result = "[" + ", ".join(laid) + "]"
     unpack = [f"        {', '.join(variables)}, = x"] if variables else []
     return "\n".join([f"def factory({', '.join(parameters)}):", *prelude, "    def chain(x):", *unpack, *lines,
                       f"        return {result}", "    return chain"]) + "\n"

@@ -64,3 +64,18 @@ def test_cholesky_is_numpys_and_refuses_what_is_not_positive_definite() -> None:
         assert np.array_equal(_cholesky(spd), np.linalg.cholesky(spd))
     with pytest.raises(np.linalg.LinAlgError):
         _cholesky(np.array([[1.0, 2.0], [2.0, 1.0]]))
+
+
+@pytest.mark.parametrize("names", ARMS[:2])
+def test_jacobian_rows_are_the_laid_out_and_scaled_rows(names: list) -> None:
+    # One goal's rows of the task fit's Jacobian: zeros around its joint angles' columns, axis rows scaled.
+    chain = Chain(Arrangement.from_names(HEBI, names))
+    nj = chain.n_joints
+    rng = np.random.default_rng(3)
+    for columns, scale in [((), 0.0), ((2,), 0.1146), ((0, 2), 2.5)]:
+        make_rows = chain.jacobian_rows(columns, 2 * nj, nj, scale)
+        for x in _inputs(chain, rng)[:8]:
+            rows = chain.compiled(columns).pose_jacobian(x)[2]
+            expected = [[0.0] * (2 * nj) + [v * scale if i >= 3 else v for v in row][:nj] + [0.0] * nj
+                        + [v * scale if i >= 3 else v for v in row][nj:] for i, row in enumerate(rows)]
+            assert make_rows(x) == expected
