@@ -179,9 +179,10 @@ def fit_task(topology: Arrangement, task: Task, *, rng: np.random.Generator, con
     def goal_x(x: np.ndarray, k: int) -> list[float]:
         return x[k * nj:(k + 1) * nj].tolist() + x[ng * nj:].tolist()
 
-    # Per goal: the slice of x holding its joint angles; the chain's generated pose (`Chain.compiled`).
+    # Per goal: the slice of x holding its joint angles and its residual rows as generated code: the
+    # position error, then each constrained tool-frame axis's error times the goal's scale.
     slices = [(k * nj, (k + 1) * nj) for k in range(ng)]
-    pose = chain.compiled().pose
+    goal_rows = [chain.goal_residual(*spec) for spec in specs]
 
     def residual(x: np.ndarray) -> np.ndarray:
         nonlocal evaluations
@@ -189,11 +190,8 @@ def fit_task(topology: Arrangement, task: Task, *, rng: np.random.Generator, con
         values = x.tolist()
         links = values[ng * nj:]
         out: list[float] = []
-        for (start, stop), (target, columns, wanted, scale) in zip(slices, specs, strict=True):
-            pos, rot = pose(values[start:stop] + links)
-            out += [pos[0] - target[0], pos[1] - target[1], pos[2] - target[2]]
-            for c, w in zip(columns, wanted, strict=True):
-                out += [(rot[c] - w[0]) * scale, (rot[3 + c] - w[1]) * scale, (rot[6 + c] - w[2]) * scale]
+        for (start, stop), rows in zip(slices, goal_rows, strict=True):
+            out += rows(values[start:stop] + links)
         out += [penalty * e for e in links[::2]]
         return np.array(out)
 

@@ -100,7 +100,7 @@ class Chain:
         self._fast_steps = [(kind, tuple(float(v) for v in r.ravel()), tuple(float(v) for v in p))
                             for kind, r, p in steps]
         self._compiled: dict[tuple[int, ...], CompiledPose] = {}
-        self._rows: dict[tuple[object, ...], Callable[[Sequence[float]], list[list[float]]]] = {}
+        self._rows: dict[tuple[object, ...], Callable[[Sequence[float]], Any]] = {}  # generated per goal or layout
 
     def compiled(self, columns: tuple[int, ...] = ()) -> CompiledPose:
         """`pose_floats` and `jacobian_floats` of this chain as generated straight-line Python (`CompiledPose`),
@@ -108,6 +108,20 @@ class Chain:
         found = self._compiled.get(columns)
         if found is None:
             found = self._compiled[columns] = CompiledPose(self.n_joints, self._fast_steps, columns)
+        return found
+
+    def goal_residual(self, target: Sequence[float], columns: tuple[int, ...], wanted: Sequence[Sequence[float]],
+                      scale: float) -> Callable[[Sequence[float]], list[float]]:
+        """A generated function of x giving one goal's rows of the task fit's residual: the tool position minus
+        `target` (3, m), then for each tool-frame column c in `columns` (that column of the rotation minus its
+        `wanted` direction) times `scale`; the numbers of `pose` followed by those subtractions."""
+        key = ("residual", tuple(target), columns, tuple(tuple(w) for w in wanted), scale)
+        found = self._rows.get(key)
+        if found is None:
+            shape, constants = _shape(self._fast_steps)
+            found = _factory(self.n_joints, shape, columns, False, None, True)(
+                *constants, *target, *(v for w in wanted for v in w), scale)
+            self._rows[key] = found
         return found
 
     def jacobian_rows(self, columns: tuple[int, ...], before: int, after: int,
@@ -340,12 +354,13 @@ def _shape(steps: Steps) -> tuple[tuple[tuple[int, str], ...], list[float]]:
 
 
 def _factory(n_joints: int, shape: tuple[tuple[int, str], ...], columns: tuple[int, ...],
-             jacobian: bool, layout: tuple[int, int] | None = None) -> Callable[..., Any]:
-    key = (n_joints, shape, columns, jacobian, layout)
+             jacobian: bool, layout: tuple[int, int] | None = None, residual: bool = False) -> Callable[..., Any]:
+    key = (n_joints, shape, columns, jacobian, layout, residual)
     found = _FACTORIES.get(key)
     if found is None:
         namespace: dict[str, Any] = {"_cos": math.cos, "_sin": math.sin}
-        exec(_factory_source(n_joints, shape, columns, jacobian=jacobian, layout=layout), namespace)  # noqa: S102
+        source = _factory_source(n_joints, shape, columns, jacobian=jacobian, layout=layout, residual=residual)
+        exec(source, namespace)  # noqa: S102
         if len(_FACTORIES) >= _FACTORY_ENTRIES:
             _FACTORIES.clear()
         found = _FACTORIES[key] = namespace["factory"]
@@ -417,11 +432,12 @@ def _sub(a: _Value, b: _Value) -> _Value:
 
 
 def _factory_source(n_joints: int, shape: tuple[tuple[int, str], ...], columns: tuple[int, ...], *,
-                    jacobian: bool, layout: tuple[int, int] | None = None) -> str:
+                    jacobian: bool, layout: tuple[int, int] | None = None, residual: bool = False) -> str:
     """The source of `factory(*constants)`, which returns the generated function for one chain (see
     `CompiledPose`): statement by statement what `pose_floats` and, with `jacobian`, `jacobian_floats` compute.
     With `layout` (zeros before, after the joint angles' columns; `Chain.jacobian_rows`) the function returns
-    the Jacobian's rows only, laid out so and the axis rows multiplied by `factory`'s last parameter, `scale`."""
+    the Jacobian's rows only, laid out so and the axis rows multiplied by `factory`'s last parameter, `scale`.
+    With `residual` (no Jacobian; `Chain.goal_residual`) it returns one goal's residual rows instead of the pose."""
     prelude: list[str] = []
     lines: list[str] = []
     count = 0
@@ -497,6 +513,11 @@ def _factory_source(n_joints: int, shape: tuple[tuple[int, str], ...], columns: 
                 r[3 * i] = bind(_add(_mul(c, r0), _mul(s, r1)))
                 r[3 * i + 1] = bind(_sub(_mul(c, r1), _mul(s, r0)))
     result = f"[{', '.join(_text(v) for v in p)}], [{', '.join(_text(v) for v in r)}]"
+    if residual:  # the task fit's residual rows of one goal: position error, then axis errors times scale
+        parameters += ["t0", "t1", "t2"] + [f"w{k}{i}" for k in range(len(columns)) for i in range(3)] + ["scale"]
+        entries = [f"({_text(p[i])} - t{i})" for i in range(3)]
+        entries += [f"(({_text(r[3 * i + c])} - w{k}{i}) * scale)" for k, c in enumerate(columns) for i in range(3)]
+        result = "[" + ", ".join(entries) + "]"
     if jacobian:
         rows: list[list[_Value]] = [[None] * width for _ in range(3 + 3 * len(columns))]
         vectors = [[r[c], r[3 + c], r[6 + c]] for c in columns]

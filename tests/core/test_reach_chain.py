@@ -79,3 +79,19 @@ def test_jacobian_rows_are_the_laid_out_and_scaled_rows(names: list) -> None:
             expected = [[0.0] * (2 * nj) + [v * scale if i >= 3 else v for v in row][:nj] + [0.0] * nj
                         + [v * scale if i >= 3 else v for v in row][nj:] for i, row in enumerate(rows)]
             assert make_rows(x) == expected
+
+
+@pytest.mark.parametrize("names", ARMS[:2])
+def test_goal_residual_is_the_pose_minus_the_goal(names: list) -> None:
+    chain = Chain(Arrangement.from_names(HEBI, names))
+    rng = np.random.default_rng(4)
+    target = [0.3, -0.1, 0.25]
+    for columns, wanted, scale in [((), [], 0.0), ((2,), [[0.0, 0.0, -1.0]], 0.1146),
+                                   ((0, 2), [[1.0, 0.0, 0.0], [0.0, 0.6, -0.8]], 2.5)]:
+        rows = chain.goal_residual(target, columns, wanted, scale)
+        for x in _inputs(chain, rng)[:8]:
+            pos, rot = chain.compiled().pose(x)
+            expected = [pos[0] - target[0], pos[1] - target[1], pos[2] - target[2]]
+            for c, w in zip(columns, wanted, strict=True):
+                expected += [(rot[c] - w[0]) * scale, (rot[3 + c] - w[1]) * scale, (rot[6 + c] - w[2]) * scale]
+            assert rows(x) == expected
