@@ -111,30 +111,39 @@ class Chain:
         return found
 
     def goal_residual(self, target: Sequence[float], columns: tuple[int, ...], wanted: Sequence[Sequence[float]],
-                      scale: float) -> Callable[[Sequence[float]], list[float]]:
-        """A generated function of x giving one goal's rows of the task fit's residual: the tool position minus
-        `target` (3, m), then for each tool-frame column c in `columns` (that column of the rotation minus its
-        `wanted` direction) times `scale`; the numbers of `pose` followed by those subtractions."""
-        key = ("residual", tuple(target), columns, tuple(tuple(w) for w in wanted), scale)
+                      scale: float, divisors: tuple[float, float] | None = None
+                      ) -> Callable[[Sequence[float]], list[float]]:
+        """A generated function of x giving one goal's residual rows: the tool position minus `target` (3, m),
+        then for each tool-frame column c in `columns` (that column of the rotation minus its `wanted`
+        direction) times `scale` (the task fit's rows); with `divisors` (m, rad) the position rows divided by
+        the first and the axis rows by the second instead (the orientation stage's). The numbers of `pose`
+        followed by those operations."""
+        key = ("residual", tuple(target), columns, tuple(tuple(w) for w in wanted), scale, divisors)
         found = self._rows.get(key)
         if found is None:
             shape, constants = _shape(self._fast_steps)
-            found = _factory(self.n_joints, shape, columns, False, None, True)(
-                *constants, *target, *(v for w in wanted for v in w), scale)
+            last = divisors if divisors is not None else (scale,)
+            found = _factory(self.n_joints, shape, columns, False, None, True, divisors is not None)(
+                *constants, *target, *(v for w in wanted for v in w), *last)
             self._rows[key] = found
         return found
 
-    def jacobian_rows(self, columns: tuple[int, ...], before: int, after: int,
-                      scale: float) -> Callable[[Sequence[float]], list[list[float]]]:
+    def jacobian_rows(self, columns: tuple[int, ...], before: int, after: int, scale: float,
+                      divisors: tuple[float, float] | None = None) -> Callable[[Sequence[float]], list[list[float]]]:
         """A generated function of x (as `CompiledPose.pose_jacobian`) giving only the Jacobian's rows, each as a
         wider row: `before` zeros, the joint angles' columns, `after` zeros, the links' columns; the axis rows
         (those after the first 3) multiplied by `scale`. The rows of one goal in the task fit's Jacobian, whose
-        joint angles are one goal's among several (the same numbers as laying out `pose_jacobian`'s rows)."""
-        key = (columns, before, after, scale)
+        joint angles are one goal's among several (the same numbers as laying out `pose_jacobian`'s rows). With
+        `divisors` (m, rad) the position rows are divided by the first and the axis rows by the second instead
+        (the orientation stage's rows)."""
+        key = (columns, before, after, scale, divisors)
         found = self._rows.get(key)
         if found is None:
             shape, constants = _shape(self._fast_steps)
-            found = self._rows[key] = _factory(self.n_joints, shape, columns, True, (before, after))(*constants, scale)
+            last = divisors if divisors is not None else (scale,)
+            found = _factory(self.n_joints, shape, columns, True, (before, after), False, divisors is not None)(
+                *constants, *last)
+            self._rows[key] = found
         return found
 
     def tip(self, x: np.ndarray) -> np.ndarray:
@@ -354,12 +363,14 @@ def _shape(steps: Steps) -> tuple[tuple[tuple[int, str], ...], list[float]]:
 
 
 def _factory(n_joints: int, shape: tuple[tuple[int, str], ...], columns: tuple[int, ...],
-             jacobian: bool, layout: tuple[int, int] | None = None, residual: bool = False) -> Callable[..., Any]:
-    key = (n_joints, shape, columns, jacobian, layout, residual)
+             jacobian: bool, layout: tuple[int, int] | None = None, residual: bool = False,
+             divide: bool = False) -> Callable[..., Any]:
+    key = (n_joints, shape, columns, jacobian, layout, residual, divide)
     found = _FACTORIES.get(key)
     if found is None:
         namespace: dict[str, Any] = {"_cos": math.cos, "_sin": math.sin}
-        source = _factory_source(n_joints, shape, columns, jacobian=jacobian, layout=layout, residual=residual)
+        source = _factory_source(n_joints, shape, columns, jacobian=jacobian, layout=layout, residual=residual,
+                                 divide=divide)
         exec(source, namespace)  # noqa: S102
         if len(_FACTORIES) >= _FACTORY_ENTRIES:
             _FACTORIES.clear()
@@ -432,12 +443,14 @@ def _sub(a: _Value, b: _Value) -> _Value:
 
 
 def _factory_source(n_joints: int, shape: tuple[tuple[int, str], ...], columns: tuple[int, ...], *,
-                    jacobian: bool, layout: tuple[int, int] | None = None, residual: bool = False) -> str:
+                    jacobian: bool, layout: tuple[int, int] | None = None, residual: bool = False,
+                    divide: bool = False) -> str:
     """The source of `factory(*constants)`, which returns the generated function for one chain (see
     `CompiledPose`): statement by statement what `pose_floats` and, with `jacobian`, `jacobian_floats` compute.
     With `layout` (zeros before, after the joint angles' columns; `Chain.jacobian_rows`) the function returns
     the Jacobian's rows only, laid out so and the axis rows multiplied by `factory`'s last parameter, `scale`.
-    With `residual` (no Jacobian; `Chain.goal_residual`) it returns one goal's residual rows instead of the pose."""
+    With `residual` (no Jacobian; `Chain.goal_residual`) it returns one goal's residual rows instead of the pose.
+    `divide`: the position rows divided by the parameter `dm` and the axis rows by `da`, in place of `scale`."""
     prelude: list[str] = []
     lines: list[str] = []
     count = 0
@@ -513,10 +526,13 @@ def _factory_source(n_joints: int, shape: tuple[tuple[int, str], ...], columns: 
                 r[3 * i] = bind(_add(_mul(c, r0), _mul(s, r1)))
                 r[3 * i + 1] = bind(_sub(_mul(c, r1), _mul(s, r0)))
     result = f"[{', '.join(_text(v) for v in p)}], [{', '.join(_text(v) for v in r)}]"
-    if residual:  # the task fit's residual rows of one goal: position error, then axis errors times scale
-        parameters += ["t0", "t1", "t2"] + [f"w{k}{i}" for k in range(len(columns)) for i in range(3)] + ["scale"]
-        entries = [f"({_text(p[i])} - t{i})" for i in range(3)]
-        entries += [f"(({_text(r[3 * i + c])} - w{k}{i}) * scale)" for k, c in enumerate(columns) for i in range(3)]
+    if residual:  # one goal's residual rows: position error, then axis errors (times scale, or both divided)
+        parameters += ["t0", "t1", "t2"] + [f"w{k}{i}" for k in range(len(columns)) for i in range(3)]
+        parameters += ["dm", "da"] if divide else ["scale"]
+        position = " / dm)" if divide else ")"
+        axis = " / da)" if divide else " * scale)"
+        entries = [f"(({_text(p[i])} - t{i}){position}" for i in range(3)]
+        entries += [f"(({_text(r[3 * i + c])} - w{k}{i}){axis}" for k, c in enumerate(columns) for i in range(3)]
         result = "[" + ", ".join(entries) + "]"
     if jacobian:
         rows: list[list[_Value]] = [[None] * width for _ in range(3 + 3 * len(columns))]
@@ -538,11 +554,14 @@ def _factory_source(n_joints: int, shape: tuple[tuple[int, str], ...], columns: 
         if layout is None:
             result += ", [" + ", ".join(f"[{', '.join(_text(v) for v in row)}]" for row in rows) + "]"
         else:
-            parameters.append("scale")
+            parameters += ["dm", "da"] if divide else ["scale"]
             before, after = ["0.0"] * layout[0], ["0.0"] * layout[1]
             laid = []
             for i, row in enumerate(rows):
-                texts = [_text(v) if i < 3 or v is None else f"({_text(v)} * scale)" for v in row]
+                if divide:
+                    texts = [_text(v) if v is None else f"({_text(v)} / {'dm' if i < 3 else 'da'})" for v in row]
+                else:
+                    texts = [_text(v) if i < 3 or v is None else f"({_text(v)} * scale)" for v in row]
                 laid.append(f"[{', '.join([*before, *texts[:n_joints], *after, *texts[n_joints:]])}]")
             result = "[" + ", ".join(laid) + "]"
     unpack = [f"        {', '.join(variables)}, = x"] if variables else []

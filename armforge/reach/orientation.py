@@ -80,21 +80,16 @@ def solve_orientation(chain: Chain, q0: np.ndarray, goal: Goal, tolerance_m: flo
         tol = math.radians(goal.axis_tolerance_deg or DEFAULT_ANGLE_TOLERANCE_DEG)
     gx, gy, gz = (float(v) for v in target)
 
-    compiled = chain.compiled(columns)
-    pose, pose_jacobian = compiled.pose, compiled.pose_jacobian
+    # r and its Jacobian as generated code (`Chain.goal_residual`, `Chain.jacobian_rows`): the position rows
+    # divided by tolerance_m, the axis rows by tol.
+    rows = chain.goal_residual([gx, gy, gz], columns, targets, 0.0, (tolerance_m, tol))
+    jacobian_rows = chain.jacobian_rows(columns, 0, 0, 0.0, (tolerance_m, tol))
 
     def residual(q: np.ndarray) -> np.ndarray:
-        pos, rot = pose(q.tolist())
-        out = [(pos[0] - gx) / tolerance_m, (pos[1] - gy) / tolerance_m, (pos[2] - gz) / tolerance_m]
-        for c, t in zip(columns, targets, strict=True):
-            out += [(rot[c] - t[0]) / tol, (rot[3 + c] - t[1]) / tol, (rot[6 + c] - t[2]) / tol]
-        return np.array(out)
+        return np.array(rows(q.tolist()))
 
     def jacobian(q: np.ndarray) -> np.ndarray:
-        rows = np.array(pose_jacobian(q.tolist())[2])
-        rows[:3] /= tolerance_m
-        rows[3:] /= tol
-        return rows
+        return np.array(jacobian_rows(q.tolist()))
 
     low, high = np.full(n, -2 * math.pi), np.full(n, 2 * math.pi)
     x0 = np.clip(np.asarray(q0, dtype=float), low, high)

@@ -95,3 +95,21 @@ def test_goal_residual_is_the_pose_minus_the_goal(names: list) -> None:
             for c, w in zip(columns, wanted, strict=True):
                 expected += [(rot[c] - w[0]) * scale, (rot[3 + c] - w[1]) * scale, (rot[6 + c] - w[2]) * scale]
             assert rows(x) == expected
+
+
+def test_divided_rows_are_the_orientation_stages() -> None:
+    # The orientation stage's residual and Jacobian: position rows / tolerance_m, axis rows / tolerance (rad).
+    chain = Chain(Arrangement.from_names(HEBI, ARMS[1]))
+    chain.fix_links()
+    tm, ta = 0.02, 0.1745
+    target, wanted = [0.2, 0.1, 0.3], [[0.0, 0.0, -1.0]]
+    rows = chain.goal_residual(target, (2,), wanted, 0.0, (tm, ta))
+    jacobian = chain.jacobian_rows((2,), 0, 0, 0.0, (tm, ta))
+    for x in _inputs(chain, np.random.default_rng(5))[:8]:
+        pos, rot, jac = chain.compiled((2,)).pose_jacobian(x)
+        assert rows(x) == [(pos[i] - target[i]) / tm for i in range(3)] + [(rot[3 * i + 2] - wanted[0][i]) / ta
+                                                                            for i in range(3)]
+        expected = np.array(jac)
+        expected[:3] /= tm
+        expected[3:] /= ta
+        assert np.array(jacobian(x)).tolist() == expected.tolist()
