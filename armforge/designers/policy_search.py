@@ -99,10 +99,11 @@ class BeamConfig:
     fit: FitConfig = field(default_factory=lambda: FitConfig(starts=2, max_evaluations=40))
     """Effort of each link fit."""
     screened_uniform_cost: bool = True
-    """On catalogs without a continuous link, replace the beam proposals by a uniform-cost search over
-    every arrangement (exact_search) that reach-checks only those the policy predicts reach:
-    the learned value function as a filter on the exact search (measured on paper-mini: 1.9 % below the
-    optimum with 54 IK calls per design, against 11 % for the beam proposals)."""
+    """On catalogs without a continuous link, replace the beam proposals by exact search's uniform-cost search
+    (`_screened_uniform_cost`): within the cost of the policy's cheapest own arm the sound bounds keep
+    (`screen_estimate`), optionally reach-checking only arms the policy predicts reach (`screen_threshold`).
+    Measured on paper-mini (60 validation goals, 6935f58): 0 % below exact's optimum, 2.15 IK calls per
+    design as exact, median CPU 0.036 s against exact's 0.27 s; the beam proposals were 11 % below."""
     screen_threshold: float | None = None
     """Predicted reach an arm needs to be reach-checked by the screened uniform-cost search (None: every arm
     the sound bounds keep is checked). Chosen on 60 validation goals (scripts/tune_screen.py, with
