@@ -14,7 +14,9 @@ The children are started with `subprocess.Popen` (a Celery prefork child is daem
 Same results wherever the checks run: a check's restarts are seeded per check (`ReachCache(rng=None)`:
 every check starts from seed 0), and a checker's answer does not depend on what it checked before
 (bodies reused or reloaded, worlds reset: the same tensors with a world reset at every second body);
-arrangements and tasks travel pickled (floats bit for bit) and are not re-validated. The cache, its
+arrangements and tasks travel pickled (floats bit for bit) and are not re-validated; a message is read
+by `_MessageUnpickler`, which builds only the value classes of `MESSAGE_CLASSES` (the catalog, slots,
+tasks and goals, reach results and numpy scalars and arrays) and refuses any other global. The cache, its
 counters and the order in which the environments read results are the training process's, so a run's
 tensors, metrics and summary are those of the in-process run. `reach_source` picks the pool when this
 process may use two or more CPUs, unless ARMFORGE_REACH_PROCESS=0 (in-process; =1 forces the pool).
@@ -25,6 +27,7 @@ itself when its parent's pipe closes.
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import pickle
 import struct
@@ -63,6 +66,26 @@ start and the bodies both children load cost ~14 % more CPU (measured, 1,000 epi
 
 _HEADER = struct.Struct("!Q")
 
+MESSAGE_CLASSES = frozenset({
+    ("armforge.arrangement", "Slot"), ("armforge.catalog", "Catalog"), ("armforge.catalog", "Module"),
+    ("armforge.goal", "Goal"), ("armforge.task", "Task"), ("armforge.task", "Box"), ("armforge.task", "Sphere"),
+    ("armforge.reach.checker", "ReachResult"), ("armforge.reach.feasibility", "Feasibility"),
+    ("armforge.reach.task_result", "TaskReach"), ("numpy", "dtype"), ("numpy", "ndarray"),
+    *((core, name) for core in ("numpy.core.multiarray", "numpy._core.multiarray")
+      for name in ("scalar", "_reconstruct")),
+    *((core, "_frombuffer") for core in ("numpy.core.numeric", "numpy._core.numeric"))})
+"""The only globals a message may name: plain value classes (and numpy's array builders)."""
+
+
+class _MessageUnpickler(pickle.Unpickler):
+    """Reads one message of this module's protocol (between a run and its own child, never data from
+    elsewhere), refusing every global outside MESSAGE_CLASSES, so a message cannot run code of its choosing."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        if (module, name) not in MESSAGE_CLASSES:
+            raise pickle.UnpicklingError(f"a reach-process message may not name {module}.{name}")
+        return super().find_class(module, name)
+
 
 class ReachProcessError(ArmforgeError):
     """A reach process failed or exited (its traceback, or why it could not be reached)."""
@@ -83,7 +106,7 @@ def _receive(stream: IO[bytes]) -> Any:
     data = stream.read(size)
     if len(data) < size:
         raise EOFError
-    return pickle.loads(data)
+    return _MessageUnpickler(io.BytesIO(data)).load()
 
 
 def _available_cpus() -> int:

@@ -243,11 +243,23 @@ def python_sources() -> list[Path]:
     return sorted(p for d in SOURCE_DIRS for p in (ROOT / d).rglob("*.py"))
 
 
+RESTRICTED_UNPICKLERS = {"armforge/rl/reach_process.py": "_MessageUnpickler"}
+"""The one pickle.Unpickler subclass allowed: the training run's pipe to its own reach child; its
+find_class refuses every global outside reach_process.MESSAGE_CLASSES (tested below)."""
+
+
 def test_every_torch_load_is_weights_only_and_nothing_unpickles() -> None:
     torch_loads = 0
     for path in python_sources():
         tree = ast.parse(path.read_text(), filename=str(path))
         for node in ast.walk(tree):
+            if isinstance(node, ast.ClassDef) and any(
+                    isinstance(b, ast.Attribute) and b.attr == "Unpickler" or isinstance(b, ast.Name)
+                    and b.id == "Unpickler" for b in node.bases):
+                rel = str(path.relative_to(ROOT))
+                assert RESTRICTED_UNPICKLERS.get(rel) == node.name, f"{rel}:{node.lineno}: an Unpickler subclass"
+                assert any(isinstance(f, ast.FunctionDef) and f.name == "find_class" for f in node.body), \
+                    f"{rel}:{node.lineno}: an Unpickler without find_class"
             if not isinstance(node, ast.Call) or not isinstance(node.func, ast.Attribute):
                 continue
             owner = node.func.value.id if isinstance(node.func.value, ast.Name) else None
@@ -296,3 +308,31 @@ def test_a_malicious_pickle_is_refused_by_policy_and_checkpoint_loaders(tmp_path
     with pytest.raises(ArmforgeError, match="unreadable"):
         load_checkpoint(evil)
     assert not marker.exists(), "loading ran code from the file"
+
+
+def test_the_reach_child_s_unpickler_builds_only_its_message_classes() -> None:
+    import io
+
+    from armforge.catalog import load_catalog
+    from armforge.rl import reach_process
+    from armforge.task import Task
+
+    class Exploit:
+        def __reduce__(self) -> tuple[object, tuple[str]]:
+            import os
+
+            return os.system, ("echo owned",)
+
+    task = Task.parse({"goals": [[0.3, 0.1, 0.2]],
+                       "obstacles": [{"sphere": {"center": [0.3, -0.2, 0.2], "radius": 0.05}}]})
+    message = ("check", load_catalog("hebi-x"), task, 1.5)
+    buffer = io.BytesIO()
+    reach_process._send(buffer, message)
+    buffer.seek(0)
+    assert reach_process._receive(buffer) == message
+    for bad in (Exploit(), getattr, reach_process._Child):
+        buffer = io.BytesIO()
+        reach_process._send(buffer, ("check", bad))
+        buffer.seek(0)
+        with pytest.raises(pickle.UnpicklingError, match="may not name"):
+            reach_process._receive(buffer)
