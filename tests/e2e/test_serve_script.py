@@ -21,6 +21,14 @@ def descendants(pid: int) -> set[int]:
     return children.union(*(descendants(child) for child in children))
 
 
+def command_line(pid: int) -> bytes | None:
+    """The process's command line, or None when it has already exited (a short-lived child seen by pgrep)."""
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
+    except OSError:
+        return None
+
+
 def alive(pid: int) -> bool:
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -43,8 +51,9 @@ def test_term_to_the_script_stops_the_api_and_both_workers(tmp_path: Path) -> No
             if proc.poll() is not None or time.monotonic() > deadline:
                 pytest.fail(f"serve.sh did not come up: {(tmp_path / 'serve.log').read_text()[-2000:]}")
             time.sleep(0.5)
-        started = descendants(proc.pid)
-        commands = [Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ") for pid in started]
+        lines = {pid: command_line(pid) for pid in descendants(proc.pid)}
+        started = {pid for pid, line in lines.items() if line is not None}
+        commands = [line for line in lines.values() if line is not None]
         assert sum(b"uvicorn" in c for c in commands) == 1 and sum(b"celery" in c for c in commands) >= 2
         os.kill(proc.pid, signal.SIGTERM)  # the script only, as `kill PID` would
         proc.wait(timeout=60)
