@@ -605,7 +605,6 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
         updating.close()
         checkpoint()
         metrics.close()
-        reach.close()
         summary = {"episodes": finished, **reach.counters(),
                    "mean_reward_last_100": stats.mean_reward, "success_rate_last_100": stats.success_rate,
                    "episodes_per_s": timer.rate, "validation": validation,

@@ -35,6 +35,7 @@ import subprocess
 import sys
 import traceback
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
@@ -239,6 +240,17 @@ class _Job:
         return self.value
 
 
+def _take(jobs: dict[Any, deque[_Job]], key: Any, ask: Callable[[], None]) -> Any:
+    """The answer of the oldest job queued under `key` (asked now by `ask` when none is queued)."""
+    if not jobs.get(key):
+        ask()
+    queue = jobs[key]
+    job = queue.popleft()
+    if not queue:
+        del jobs[key]
+    return job.result()
+
+
 class _RemoteChecker:
     """The checker of the pool's ReachCache: each check and each feasibility judgement is answered by a
     child (prefetched, or asked now). Not thread-safe, like the checker it stands for."""
@@ -270,14 +282,7 @@ class _RemoteChecker:
             raise ValueError("a pool's checks start from seed 0 and build their own URDF")
         task = as_task(task)
         key = ReachCache.key(arrangement, task)
-        queue = self.checks.get(key)
-        if not queue:
-            self.ask_check(arrangement, task, judge=False)
-            queue = self.checks[key]
-        job = queue.popleft()
-        if not queue:
-            del self.checks[key]
-        result, verdict = job.result()
+        result, verdict = _take(self.checks, key, lambda: self.ask_check(arrangement, task, judge=False))
         if verdict is not None:  # judged by the child right after its check, for hindsight to read
             self.verdicts.setdefault((key, _angles_key(result.joint_angles)), deque()).append(_Job(None, value=verdict))
         return result  # type: ignore[no-any-return]
@@ -287,14 +292,8 @@ class _RemoteChecker:
         """`ReachChecker.feasibility` by a child."""
         task = as_task(task)
         key = (ReachCache.key(arrangement, task), _angles_key(joint_angles))
-        queue = self.verdicts.get(key)
-        if not queue:
-            self.ask_feasibility(arrangement, joint_angles, task)
-            queue = self.verdicts[key]
-        job = queue.popleft()
-        if not queue:
-            del self.verdicts[key]
-        return job.result()  # type: ignore[no-any-return]
+        verdict: Feasibility = _take(self.verdicts, key, lambda: self.ask_feasibility(arrangement, joint_angles, task))
+        return verdict
 
     def close(self) -> None:
         for child in self.children:
