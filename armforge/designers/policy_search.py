@@ -56,7 +56,14 @@ import numpy as np
 
 from armforge.arrangement import Arrangement, Slot, allowed_next, follows_rules
 from armforge.catalog import Catalog, link_mass_kg
-from armforge.designers.exact_search import ExactConfig, cheapest_twins, exact_search, module_cost, twins
+from armforge.designers.exact_search import (
+    ExactConfig,
+    bounds_exclude,
+    cheapest_twins,
+    exact_search,
+    module_cost,
+    twins,
+)
 from armforge.designers.link_fit import FitConfig, fit_task
 from armforge.errors import ConfigError
 from armforge.goal import Goal
@@ -461,6 +468,8 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
             rollout = greedy_rollout(policy, goal_list)
             if rollout.is_complete and all(rollout.slots != g.slots for g in greedy_arms):
                 greedy_arms.append(rollout)
+    goal_beams = list(beams)  # the beams for the goals themselves, before the wrist points'
+    if not bound_to_task:
         for goal in task.goals:  # where the wrist must be: back from the goal along the required tool axis
             axis = goal.required_axis
             if axis is not None and config.wrist_offset_m > 0:
@@ -476,7 +485,7 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
     continuous = config.fit_links and catalog.continuous_link is not None
     if config.screened_uniform_cost and catalog.continuous_link is None:
         return _screened_uniform_cost(policy, task, weights, cache=cache, config=config, greedy_arms=greedy_arms,
-                                      candidates=len(ranked), start=start)
+                                      goal_beams=goal_beams, candidates=len(ranked), start=start)
     bracket_links = config.bracket_links and task.position_only and n_goals > 1
     derived = proposals(ranked, weights, shorten=config.shorten, cheapest_equivalents=config.cheapest_equivalents,
                         max_modules=max_modules, lighter_variants=continuous, wrists=not task.position_only,
@@ -582,8 +591,8 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
 
 
 def _screened_uniform_cost(policy: QPolicy, task: Task, weights: Weights, *, cache: ReachCache,
-                           config: BeamConfig, greedy_arms: list[Arrangement], candidates: int,
-                           start: float) -> PolicySearchResult:
+                           config: BeamConfig, greedy_arms: list[Arrangement], goal_beams: list[Arrangement],
+                           candidates: int, start: float) -> PolicySearchResult:
     """The cheapest arm the reach check confirms among those the policy predicts to reach, found by a
     uniform-cost search (exact_search with the policy as a screen) bounded by the policy's own proposals.
 
@@ -593,8 +602,6 @@ def _screened_uniform_cost(policy: QPolicy, task: Task, weights: Weights, *, cac
     `max_cost`), and only when nothing there reaches, without it. The greedy arms are verified last, when
     neither search found an arm, so the result is never worse than the greedy designer's.
     """
-    from armforge.designers.exact_search import bounds_exclude  # the sound bounds, as exact search applies them
-
     ik_before = cache.ik_calls
     goal_lists = [list(g.position_m) for g in task.goals]
     threshold = config.screen_threshold
@@ -606,14 +613,9 @@ def _screened_uniform_cost(policy: QPolicy, task: Task, weights: Weights, *, cac
     search = ExactConfig(max_checks=config.screen_max_checks, refine=False)
     limit: float | None = None
     if config.screen_estimate:
-        arms = list(greedy_arms)
-        # A task-bound policy reads neither the goal nor the weights argument: one beam, in its own Q units.
-        bound_to_task = _bound_to_task(policy)
-        beam_weights: Weights = getattr(policy, "weights", weights) if bound_to_task else weights
-        for g in goal_lists[:1] if bound_to_task else goal_lists:
-            arms += [a for _, a in beam_candidates(policy, g, beam_weights, config.width)]
         max_modules = int(getattr(policy, "max_modules", policy.catalog.max_modules))
-        derived = proposals(arms, weights, shorten=True, cheapest_equivalents=True, max_modules=max_modules)
+        derived = proposals(greedy_arms + goal_beams, weights, shorten=True, cheapest_equivalents=True,
+                            max_modules=max_modules)
         for a in sorted(derived, key=weights.cost):
             if not bounds_exclude(a, task) and (screen is None or screen(a)):
                 limit = weights.cost(a)
