@@ -9,7 +9,10 @@ poses that reach. The fit is only a proposal: callers verify it with the real re
 from its own starts), so a fit never makes a design report a reach it does not have.
 
 For a task (`fit_task`) the links are shared and every goal has its own joint angles; a goal's tool axis
-or orientation enters the residual beside its position.
+or orientation enters the residual beside its position. With the floor on and a floor margin set, a reaching
+fit whose poses bring a moving frame origin below the margin is fitted once more from there with those
+depths in the residual (`_lift`); the lifted fit is kept when it still meets every goal and lies less deep.
+The fit's poses are returned (`FitResult.joint_angles`) so the reach check can start from them.
 
 The fit spends no PyBullet IK calls; its cost is numpy forward kinematics (`FitResult.evaluations`).
 """
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -43,12 +47,15 @@ class FitConfig:
     """Residual weight on each extension (m per m): small, so reach always dominates."""
     accept_fraction: float = 0.5
     """A fit is proposed only when its numpy tool error is below this fraction of the tolerance."""
+    floor_margin_m: float = 0.0
+    """For a task with the floor (`fit_task`): a reaching fit whose poses put a moving frame origin lower than
+    this (m) is fitted again from there with those heights in the residual (0: never)."""
 
     def __post_init__(self) -> None:
         if self.starts < 1 or self.max_evaluations < 4:
             raise ConfigError("fit starts must be at least 1 and max_evaluations at least 4")
-        if self.extension_penalty < 0 or not 0 < self.accept_fraction <= 1:
-            raise ConfigError("extension_penalty must be >= 0 and accept_fraction in (0, 1]")
+        if self.extension_penalty < 0 or not 0 < self.accept_fraction <= 1 or not self.floor_margin_m >= 0:
+            raise ConfigError("extension_penalty and floor_margin_m must be >= 0 and accept_fraction in (0, 1]")
 
 
 @dataclass(frozen=True)
@@ -61,6 +68,9 @@ class FitResult:
     """Forward-kinematics evaluations spent (no PyBullet IK)."""
     starts: int = 0
     """Least-squares starts run: each is one numerical IK solve, counted by callers as an IK call."""
+    joint_angles: tuple[np.ndarray, ...] = ()
+    """A reaching fit's joint angles (rad, the chain's joint order), one array per goal: the pose the fit found,
+    which the reach check may try first (`ReachChecker.check`'s `seeds`); empty without a fit."""
 
 
 def fit_links(topology: Arrangement, goal: np.ndarray, *, tolerance_m: float, rng: np.random.Generator,
@@ -136,7 +146,7 @@ def fit_links(topology: Arrangement, goal: np.ndarray, *, tolerance_m: float, rn
             break  # a reaching fit: the penalty already made it short; more starts rarely pay
     if best is None:
         return FitResult(None, best_error, evaluations, starts)
-    return _fitted(topology, link_index, best[2][nj:], best[1], evaluations, starts)
+    return _fitted(topology, link_index, best[2][nj:], best[1], evaluations, starts, (best[2][:nj].copy(),))
 
 
 def fit_task(topology: Arrangement, task: Task, *, rng: np.random.Generator, config: FitConfig | None = None,
@@ -240,21 +250,59 @@ def fit_task(topology: Arrangement, task: Task, *, rng: np.random.Generator, con
         error, ok = errors(x)
         best_error = min(best_error, error)
         if ok:
+            if task.floor and config.floor_margin_m > 0:
+                x, error = _lift(chain, x, residual, jacobian, errors, low, high, ng, config, tol_m)
             best = (float(np.sum(x[ng * nj::2][:nl])), error, x)
             break
     if best is None:
         return FitResult(None, best_error, evaluations, starts)
-    return _fitted(topology, link_index, best[2][ng * nj:], best[1], evaluations, starts)
+    angles = tuple(best[2][k * nj:(k + 1) * nj].copy() for k in range(ng))
+    return _fitted(topology, link_index, best[2][ng * nj:], best[1], evaluations, starts, angles)
+
+
+def _lift(chain: Chain, x: np.ndarray, residual: Any, jacobian: Any, errors: Any, low: np.ndarray,
+          high: np.ndarray, ng: int, config: FitConfig, tol_m: float) -> tuple[np.ndarray, float]:
+    """A reaching task fit `x` with its moving frames above `config.floor_margin_m` where a second least-squares
+    run from `x`, each frame's depth below the margin (m) added to the residual, finds a pose that still meets
+    every goal and lies less deep; else `x` as it was. Returns (x, largest position error m)."""
+    nj = chain.n_joints
+    margin = config.floor_margin_m
+    width = len(x)
+    columns = [np.r_[k * nj:(k + 1) * nj, ng * nj:width] for k in range(ng)]
+
+    def depths(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(max(0, margin - z) of every moving frame of every goal's pose, their gradients over v)."""
+        values: list[np.ndarray] = []
+        grads: list[np.ndarray] = []
+        for cols in columns:
+            heights, rows = chain.heights(v[cols])
+            below = heights < margin
+            full = np.zeros((len(heights), width))
+            full[:, cols] = np.where(below[:, None], -rows, 0.0)
+            values.append(np.where(below, margin - heights, 0.0))
+            grads.append(full)
+        return np.concatenate(values), np.vstack(grads)
+
+    before = float(depths(x)[0].sum())
+    if before == 0.0:
+        return x, errors(x)[0]
+    lifted = levenberg_marquardt(lambda v: np.concatenate([residual(v), depths(v)[0]]), x, low, high,
+                                 config.max_evaluations, tol_m * 1e-3,
+                                 jacobian=lambda v: np.vstack([jacobian(v), depths(v)[1]]), solve=spd_solve)
+    error, ok = errors(lifted)
+    if ok and float(depths(lifted)[0].sum()) < before:
+        return lifted, error
+    return x, errors(x)[0]
 
 
 def _fitted(topology: Arrangement, link_index: int | None, links: np.ndarray, error_m: float, evaluations: int,
-            starts: int) -> FitResult:
+            starts: int, joint_angles: tuple[np.ndarray, ...]) -> FitResult:
     """The FitResult of a reaching fit: `topology` itself when only joint angles were solved for
     (`link_index` None), else `topology` with each link slot set to its fitted (extension, twist) from
     `links` (the fit's variables after the joint angles, a pair per link in order), clipped to the link's
     bounds and the twist wrapped to [0, 2 pi)."""
     if link_index is None:
-        return FitResult(topology, error_m, evaluations, starts)
+        return FitResult(topology, error_m, evaluations, starts, joint_angles)
     catalog = topology.catalog
     (e_low, e_high), (t_low, t_high) = catalog.modules[link_index].variable_bounds
     slots: list[Slot] = []
@@ -267,7 +315,7 @@ def _fitted(topology: Arrangement, link_index: int | None, links: np.ndarray, er
             link += 1
         else:
             slots.append(slot)
-    return FitResult(Arrangement(catalog, tuple(slots)), error_m, evaluations, starts)
+    return FitResult(Arrangement(catalog, tuple(slots)), error_m, evaluations, starts, joint_angles)
 
 
 GoalSpec = tuple[list[float], tuple[int, ...], list[list[float]], float]

@@ -124,9 +124,15 @@ class BeamConfig:
     beams, shortened) that the sound bounds keep and the screen passes; the search runs without the bound
     only when nothing within it reaches. On 60 validation goals: the same designs, median CPU per design
     0.211 -> 0.036 s (exact search 0.266 s; load 2.5-3.0)."""
-    task_fit: FitConfig = field(default_factory=lambda: FitConfig(starts=4, max_evaluations=40))
+    task_fit: FitConfig = field(default_factory=lambda: FitConfig(starts=4, max_evaluations=40, floor_margin_m=0.05))
     """Effort of each fit for a task with several goals or an orientation requirement (more starts: the
-    fit with shared links and turned tools has more local minima; measured on the validation suites)."""
+    fit with shared links and turned tools has more local minima; measured on the validation suites), and the
+    floor margin its poses are lifted to (`FitConfig.floor_margin_m`): fitted arms were refused by the reach
+    check for a link below the floor, directly or after a stronger twin. Measured on the validation suites
+    (tool-down / pick-place 50 tasks, obstacle 100, alternated in one process, with `fit_seeds`): margin 0 /
+    0.03 / 0.04 / 0.05 / 0.06 / 0.07 / 0.10 m gave obstacle mean F 0.7590 / 0.7579 / 0.7714 / **0.7742** / 0.7707
+    / 0.7696 / 0.7598 (all 100 met but 0.03's 99; 4-5-joint arms 7 -> 1 at 0.05), median CPU +10 % at 0.05;
+    tool-down 0.7468 either way, pick-place 0.7119 -> 0.7114."""
     task_max_fits: int = 24
     """`max_fits` for such a task."""
     wrist_offset_m: float = 0.12
@@ -159,6 +165,13 @@ class BeamConfig:
     suites (50 tasks each, alternated in one process): obstacle 49 -> 50 met, mean F 0.727 -> 0.750,
     median CPU +8 %; for tool-axis tasks it lowered pick-place's F (0.711 -> 0.708), so those keep the
     brackets only."""
+
+    fit_seeds: bool = True
+    """For a task with several goals or an orientation requirement, a fitted (or screened) arm's reach check
+    starts from the fit's pose for each goal, before its own starts (`ReachChecker.check`'s seeds). Measured on
+    the validation suites (50 / 50 / 100 tasks, alternated in one process): tasks met the same, mean F 0.7469 ->
+    0.7468 / 0.7108 -> 0.7119 / 0.7590 -> 0.7590 (tool-down / pick-place / obstacle), median CPU per design
+    -10 % / -7 % / +2 %. One-goal position tasks keep their own starts."""
 
     def __post_init__(self) -> None:
         if self.width < 1 or self.max_checks < 1 or self.max_ik_calls < 1 or self.task_max_ik_calls < 1:
@@ -530,6 +543,7 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
         if checks >= config.max_checks or cache.ik_calls - ik_before + screen_ik >= max_ik:
             break
         proposal = arrangement
+        seeds: tuple[np.ndarray, ...] = ()
         if id(arrangement) in first and not simple:
             # A greedy arm's oriented or multi-goal miss costs the reach check every restart (~90 IK
             # calls): a numerical screen of its joint angles (its links kept) comes first, which leaves
@@ -538,6 +552,7 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
             screen_ik += screened.starts
             if screened.arrangement is None:
                 continue
+            seeds = screened.joint_angles
         elif id(arrangement) not in first:
             if not continuous and excluded(arrangement):  # a fitted arm meets the bound after its fit
                 continue
@@ -552,21 +567,24 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
             if fitted.arrangement is None:
                 continue
             proposal = fitted.arrangement
+            seeds = fitted.joint_angles
             if best is not None and 1.0 - weights.cost(proposal) <= best[0]:
                 continue
         if excluded(proposal):
             continue
+        if simple or not config.fit_seeds:
+            seeds = ()
         checks += 1
-        result = cache.check_task(proposal, task, until_miss=True)
+        result = cache.check_task(proposal, task, until_miss=True, seeds=seeds)
         for _ in range(config.strengthen):  # within tolerance, but an actuator too weak: a stronger twin
             miss = _first_miss(result)
             stronger = None if miss is None else stronger_twins(proposal, miss, task, weights)
             if stronger is None or (best is not None and 1.0 - weights.cost(stronger) <= best[0]) \
                     or checks >= config.max_checks:
                 break
-            proposal = stronger
+            proposal = stronger  # the same kinematics: the fit's poses still reach
             checks += 1
-            result = cache.check_task(proposal, task, until_miss=True)
+            result = cache.check_task(proposal, task, until_miss=True, seeds=seeds)
         if result.reached:
             f = 1.0 - weights.cost(proposal)
             if best is None:

@@ -11,6 +11,8 @@ what they report.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from armforge.arrangement import Arrangement
@@ -60,8 +62,9 @@ class ReachCache:
         slots = tuple((s.index, tuple(round(v, 12) for v in s.values)) for s in arrangement.slots)
         return slots, (Task.single(task) if isinstance(task, Goal) else task).key()
 
-    def check(self, arrangement: Arrangement, task: Task | Goal) -> ReachResult:
-        """The (possibly cached) reach result of `arrangement` for a one-goal `task`."""
+    def check(self, arrangement: Arrangement, task: Task | Goal, *, seeds: Sequence[np.ndarray] = ()) -> ReachResult:
+        """The (possibly cached) reach result of `arrangement` for a one-goal `task`; an uncached check starts
+        from `seeds` (joint angles, `ReachChecker.check`) first."""
         task = self.task(task)
         key = self.key(arrangement, task)
         cached = self._results.get(key)
@@ -73,7 +76,8 @@ class ReachCache:
             self.skipped_far += 1
             result = far
         else:
-            result = self.checker.check(arrangement, task, rng=self.rng)
+            result = (self.checker.check(arrangement, task, rng=self.rng, seeds=seeds) if len(seeds)
+                      else self.checker.check(arrangement, task, rng=self.rng))
             self.checks += 1
             self.ik_calls += result.ik_calls
         if len(self._results) >= self.max_entries:
@@ -92,16 +96,18 @@ class ReachCache:
             self._subtasks[key] = found
         return found
 
-    def check_task(self, arrangement: Arrangement, task: Task | Goal, *, until_miss: bool = False) -> TaskReach:
+    def check_task(self, arrangement: Arrangement, task: Task | Goal, *, until_miss: bool = False,
+                   seeds: Sequence[np.ndarray] = ()) -> TaskReach:
         """Every goal of `task` checked for `arrangement` (each cached as its one-goal task), in task order.
 
         until_miss: stop at the first goal not reached (a search that only asks "does it reach them
-        all?"); the result is then incomplete and not reached.
+        all?"); the result is then incomplete and not reached. seeds: per goal, joint angles its check
+        starts from first (a fit's poses, `link_fit.FitResult.joint_angles`); empty: none.
         """
         task = self.task(task)
         results = []
-        for sub in self.subtasks(task):
-            result = self.check(arrangement, sub)
+        for k, sub in enumerate(self.subtasks(task)):
+            result = self.check(arrangement, sub, seeds=seeds[k:k + 1])
             results.append(result)
             if until_miss and not result.reached:
                 break

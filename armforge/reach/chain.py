@@ -258,6 +258,46 @@ class Chain:
                 rows[base + 2][column] += w[0] * v[1] - w[1] * v[0]
         return rows
 
+    def heights(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(z m of every frame origin the joints or links move, (k, len(x)) their gradients) for x (as `tip`).
+
+        The frames after each step, from the first that moves, to the tool: where the floor would touch the
+        arm first (a module's geometry lies around them). Gradients as in `frame_and_jacobian`, z rows only."""
+        rot = np.eye(3)
+        pos = np.zeros(3)
+        joint, column = 0, self.n_joints
+        turns: list[tuple[int, np.ndarray, np.ndarray]] = []  # (column, axis, pivot) of each rotation so far
+        moves: list[tuple[int, float]] = []  # (column, dz of a straight move) so far
+        heights: list[float] = []
+        rows: list[np.ndarray] = []
+        for kind, r, p in self._steps:
+            if kind == _LINK:
+                e, t = x[column], x[column + 1]
+                c, s = math.cos(t), math.sin(t)
+                moves.append((column, float(rot[2, 0])))
+                moves.append((column + 1, float(rot[2] @ np.array([0.0, -c * LINK_OFFSET_M, -s * LINK_OFFSET_M]))))
+                pos = pos + rot @ np.array([e, -s * LINK_OFFSET_M, LINK_OFFSET_M * (1.0 + c)])
+                turns.append((column + 1, rot[:, 0].copy(), pos))
+                column += 2
+                _turn(rot, 1, 2, c, s)
+            else:
+                pos = pos + rot @ p
+                rot = rot @ r
+                if kind == _JOINT:
+                    turns.append((joint, rot[:, 2].copy(), pos))
+                    c, s = math.cos(x[joint]), math.sin(x[joint])
+                    joint += 1
+                    _turn(rot, 0, 1, c, s)
+            row = np.zeros(len(x))
+            for col, dz in moves:
+                row[col] += dz
+            for col, axis, pivot in turns:
+                row[col] += axis[0] * (pos[1] - pivot[1]) - axis[1] * (pos[0] - pivot[0])
+            if np.any(row):
+                heights.append(float(pos[2]))
+                rows.append(row)
+        return np.array(heights), np.array(rows).reshape(len(rows), len(x))
+
     def tip_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tool position (3,) m and its analytic Jacobian (3, len(x)) with respect to x (same layout as `tip`)."""
         pos, _, jac, _ = self.frame_and_jacobian(x, angular=False)

@@ -33,7 +33,7 @@ import math
 import os
 import sys
 import weakref
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -287,17 +287,20 @@ class ReachChecker:
         return body
 
     def check(self, arrangement: Arrangement, task: Task | Goal, *, rng: np.random.Generator | None = None,
-              urdf: str | None = None) -> ReachResult:
+              urdf: str | None = None, seeds: Sequence[np.ndarray] = ()) -> ReachResult:
         """reach(A, T) with the best joint angles found; deterministic for a given rng seed (None: seed 0).
 
         `task`: a Task with one goal (a bare Goal is the one-goal task with the defaults). Each start
         (zero angles, then random restarts) runs IK rounds; the start's best pose, when within
-        tolerance, is judged for feasibility, and the search stops at the first feasible one.
+        tolerance, is judged for feasibility, and the search stops at the first feasible one. `seeds`:
+        joint angles (rad, the arm's joint order) to start from before those, e.g. the pose a numerical
+        fit found; the random restarts after them are the same as without seeds.
         """
         task = as_task(task)
         goal = task.goal
         if not goal.position_only:
-            return self._check_oriented(arrangement, task, rng if rng is not None else np.random.default_rng(0), urdf)
+            return self._check_oriented(arrangement, task, rng if rng is not None else np.random.default_rng(0), urdf,
+                                        seeds)
         target = goal.array
         tolerance_m = task.tolerance_m
         rng = rng if rng is not None else np.random.default_rng(0)
@@ -322,8 +325,8 @@ class ReachChecker:
         s = self.settings
         if n > 0 and found is None:
             goal_list = target.tolist()
-            for restart in range(s.restarts + 1):
-                q = np.zeros(n) if restart == 0 else rng.uniform(-math.pi, math.pi, n)
+            for restart in range(len(seeds) + s.restarts + 1):
+                q = _start(seeds, restart, n, rng)
                 restarts_used = restart
                 self._set_and_measure(body, q)
                 previous = math.inf
@@ -362,7 +365,7 @@ class ReachChecker:
                             None if chosen is None else chosen[3], found is not None, calls, restarts_used)
 
     def _check_oriented(self, arrangement: Arrangement, task: Task, rng: np.random.Generator,
-                        urdf: str | None) -> ReachResult:
+                        urdf: str | None, seeds: Sequence[np.ndarray] = ()) -> ReachResult:
         """`check` for a goal with a tool axis or an orientation: position first, then orientation, from
         each start; PyBullet's FK measures both errors; the first pose within both tolerances that is
         also feasible ends the search."""
@@ -413,8 +416,8 @@ class ReachChecker:
         s = self.settings
         goal_list = target.tolist()
         if n > 0 and found is None:
-            for restart in range(s.pose_restarts + 1):
-                q = np.zeros(n) if restart == 0 else rng.uniform(-math.pi, math.pi, n)
+            for restart in range(len(seeds) + s.pose_restarts + 1):
+                q = _start(seeds, restart, n, rng)
                 restarts_used = restart
                 self._set_and_measure(body, q)
                 previous = math.inf
@@ -580,6 +583,13 @@ def _c_fflush() -> None:
 def _axis(rotation: np.ndarray) -> tuple[float, float, float]:
     """The tool frame's z axis (3 floats) from its rotation matrix."""
     return float(rotation[0, 2]), float(rotation[1, 2]), float(rotation[2, 2])
+
+
+def _start(seeds: Sequence[np.ndarray], restart: int, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Start `restart` of a check: the seeds first, then the zero pose, then random angles from `rng`."""
+    if restart < len(seeds):
+        return _wrap(np.asarray(seeds[restart], dtype=float))
+    return np.zeros(n) if restart == len(seeds) else rng.uniform(-math.pi, math.pi, n)
 
 
 def _wrap(q: np.ndarray) -> np.ndarray:

@@ -127,6 +127,34 @@ def test_a_one_goal_task_reads_as_its_single_result(checker):
     assert evaluation.objective == pytest.approx(1.0 - Weights().cost(WRIST)) and task_verified(evaluation)
 
 
+def test_a_check_starts_from_its_seeds_and_keeps_its_own_starts_after_them(checker):
+    names = joint_names(WRIST)
+    rng = np.random.default_rng(5)
+    poses: list[np.ndarray] = []
+    while len(poses) < 2:  # feasible poses (above the floor, no collision), each the seed of its goal
+        q = rng.uniform(-1.5, 1.5, WRIST.n_joints)
+        if checker.feasibility(WRIST, dict(zip(names, q.tolist(), strict=True)), Task.single((0.3, 0.0, 0.2))).feasible:
+            poses.append(q)
+    tips = [frames(WRIST, q)[-1] for q in poses]
+    task = Task(tuple(Goal(tuple(float(v) for v in t[:3, 3]), tool_axis=tuple(float(v) for v in t[:3, 2]),
+                           axis_tolerance_deg=5.0) for t in tips))
+    for goal, q in zip(task.goals, poses, strict=True):
+        sub = task.with_goal(goal)
+        seeded = checker.check(WRIST, sub, rng=np.random.default_rng(0), seeds=[q])
+        assert seeded.reached and seeded.restarts == 0  # the first start, the seed, meets the goal
+        assert seeded.position_error_m < 0.05 * task.tolerance_m
+        # a seed far from any solution costs its own start, then the same starts as without seeds
+        plain = checker.check(WRIST, sub, rng=np.random.default_rng(0))
+        useless = checker.check(WRIST, sub, rng=np.random.default_rng(0), seeds=[np.full(WRIST.n_joints, 3.0)])
+        if useless.restarts > 0:
+            assert useless.reached == plain.reached and useless.restarts == plain.restarts + 1
+            if plain.reached:  # the same start found the same pose (a miss reports the closest of all starts)
+                assert useless.joint_angles == plain.joint_angles
+    # the cache hands each goal its own seed
+    reach = ReachCache(checker).check_task(WRIST, task, seeds=poses)
+    assert [r.restarts for r in reach.results] == [0, 0] and reach.reached
+
+
 def test_the_float_chain_equals_the_numpy_chain_and_its_jacobians_are_derivatives():
     arm = Arrangement.from_names(HEBI, ["X8-9", "X5-light-left", "X8-9", ("X5-link", (0.3, 0.7)), "X5-9",
                                         ("X5-link", (0.2, 2.0)), "X5-4", "X5-light-right", "gripper"])
