@@ -49,7 +49,7 @@ class FitConfig:
     """A fit is proposed only when its numpy tool error is below this fraction of the tolerance."""
     floor_margin_m: float = 0.0
     """For a task with the floor (`fit_task`): a reaching fit whose poses put a moving frame origin lower than
-    this (m) is fitted again from there with those heights in the residual (0: never)."""
+    this (m) is fitted again from there with those depths in the residual (0: never)."""
 
     def __post_init__(self) -> None:
         if self.starts < 1 or self.max_evaluations < 4:
@@ -263,8 +263,8 @@ def fit_task(topology: Arrangement, task: Task, *, rng: np.random.Generator, con
 def _lift(chain: Chain, x: np.ndarray, residual: Any, jacobian: Any, errors: Any, low: np.ndarray,
           high: np.ndarray, ng: int, config: FitConfig, tol_m: float) -> tuple[np.ndarray, float]:
     """A reaching task fit `x` with its moving frames above `config.floor_margin_m` where a second least-squares
-    run from `x`, each frame's depth below the margin (m) added to the residual, finds a pose that still meets
-    every goal and lies less deep; else `x` as it was. Returns (x, largest position error m)."""
+    run from `x`, each frame origin's depth below the margin (m, `Chain.points`) added to the residual, finds
+    poses that still meet every goal and lie less deep; else `x` as it was. Returns (x, largest position error m)."""
     nj = chain.n_joints
     margin = config.floor_margin_m
     width = len(x)
@@ -275,7 +275,8 @@ def _lift(chain: Chain, x: np.ndarray, residual: Any, jacobian: Any, errors: Any
         values: list[np.ndarray] = []
         grads: list[np.ndarray] = []
         for cols in columns:
-            heights, rows = chain.heights(v[cols])
+            points, jacobians = chain.points(v[cols])
+            heights, rows = points[:, 2], jacobians[:, 2, :]
             below = heights < margin
             full = np.zeros((len(heights), width))
             full[:, cols] = np.where(below[:, None], -rows, 0.0)

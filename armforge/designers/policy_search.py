@@ -132,7 +132,8 @@ class BeamConfig:
     (tool-down / pick-place 50 tasks, obstacle 100, alternated in one process, with `fit_seeds`): margin 0 /
     0.03 / 0.04 / 0.05 / 0.06 / 0.07 / 0.10 m gave obstacle mean F 0.7590 / 0.7579 / 0.7714 / **0.7742** / 0.7707
     / 0.7696 / 0.7598 (all 100 met but 0.03's 99; 4-5-joint arms 7 -> 1 at 0.05), median CPU +10 % at 0.05;
-    tool-down 0.7468 either way, pick-place 0.7119 -> 0.7114."""
+    tool-down 0.7468 either way, pick-place 0.7119 -> 0.7114. Tried and not kept: the same lift away from the
+    obstacles (frame origins and link middles kept 0.03 / 0.05 / 0.08 m clear): F 0.7745 / 0.7750 / 0.7683."""
     task_max_fits: int = 24
     """`max_fits` for such a task."""
     wrist_offset_m: float = 0.12

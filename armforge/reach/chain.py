@@ -258,24 +258,25 @@ class Chain:
                 rows[base + 2][column] += w[0] * v[1] - w[1] * v[0]
         return rows
 
-    def heights(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(z m of every frame origin the joints or links move, (k, len(x)) their gradients) for x (as `tip`).
+    def points(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(positions (k, 3) m of every frame origin the joints or links move, their Jacobians (k, 3, len(x))).
 
-        The frames after each step, from the first that moves, to the tool: where the floor would touch the
-        arm first (a module's geometry lies around them). Gradients as in `frame_and_jacobian`, z rows only."""
+        The frames after each step, from the first that moves, to the tool (x as for `tip`): where the arm
+        meets the floor or an obstacle first (a module's geometry lies around them). Jacobians as in
+        `frame_and_jacobian`."""
         rot = np.eye(3)
         pos = np.zeros(3)
         joint, column = 0, self.n_joints
         turns: list[tuple[int, np.ndarray, np.ndarray]] = []  # (column, axis, pivot) of each rotation so far
-        moves: list[tuple[int, float]] = []  # (column, dz of a straight move) so far
-        heights: list[float] = []
-        rows: list[np.ndarray] = []
+        moves: list[tuple[int, np.ndarray]] = []  # (column, direction of a straight move) so far
+        points: list[np.ndarray] = []
+        jacobians: list[np.ndarray] = []
         for kind, r, p in self._steps:
             if kind == _LINK:
                 e, t = x[column], x[column + 1]
                 c, s = math.cos(t), math.sin(t)
-                moves.append((column, float(rot[2, 0])))
-                moves.append((column + 1, float(rot[2] @ np.array([0.0, -c * LINK_OFFSET_M, -s * LINK_OFFSET_M]))))
+                moves.append((column, rot[:, 0].copy()))
+                moves.append((column + 1, rot @ np.array([0.0, -c * LINK_OFFSET_M, -s * LINK_OFFSET_M])))
                 pos = pos + rot @ np.array([e, -s * LINK_OFFSET_M, LINK_OFFSET_M * (1.0 + c)])
                 turns.append((column + 1, rot[:, 0].copy(), pos))
                 column += 2
@@ -288,15 +289,17 @@ class Chain:
                     c, s = math.cos(x[joint]), math.sin(x[joint])
                     joint += 1
                     _turn(rot, 0, 1, c, s)
-            row = np.zeros(len(x))
-            for col, dz in moves:
-                row[col] += dz
+            jac = np.zeros((3, len(x)))
+            for col, direction in moves:
+                jac[:, col] += direction
             for col, axis, pivot in turns:
-                row[col] += axis[0] * (pos[1] - pivot[1]) - axis[1] * (pos[0] - pivot[0])
-            if np.any(row):
-                heights.append(float(pos[2]))
-                rows.append(row)
-        return np.array(heights), np.array(rows).reshape(len(rows), len(x))
+                arm = pos - pivot
+                jac[:, col] += (axis[1] * arm[2] - axis[2] * arm[1], axis[2] * arm[0] - axis[0] * arm[2],
+                                axis[0] * arm[1] - axis[1] * arm[0])
+            if np.any(jac):
+                points.append(pos.copy())
+                jacobians.append(jac)
+        return np.array(points).reshape(len(points), 3), np.array(jacobians).reshape(len(points), 3, len(x))
 
     def tip_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tool position (3,) m and its analytic Jacobian (3, len(x)) with respect to x (same layout as `tip`)."""
