@@ -35,8 +35,9 @@ reach estimate is its smallest over the goals. With an orientation requirement e
 finished by a wrist (a bracket, then the end-effector: the tool turned across the last joint's axis).
 Proposals with the joints the task is expected to need (`min_joints`) come first, then the likely ones,
 each group cheapest first; links are fitted for every goal at once (`link_fit.fit_task`, the orientation
-in the residual) with more starts (`task_fit`) and a larger IK budget (`task_max_ik_calls`), checks stop
-at the first goal missed, and once an arm meeting every goal is verified at most `task_fits_after_success`
+in the residual, the poses lifted above the floor) with more starts (`task_fit`) and a larger IK budget
+(`task_max_ik_calls`), a fitted arm's check starts from the fit's poses (`fit_seeds`), a fit that repeats an
+arm already checked is not checked again (`skip_repeated_fits`), checks stop at the first goal missed, and once an arm meeting every goal is verified at most `task_fits_after_success`
 more fits look for a cheaper one. An arm meeting every goal beats any that does not; with none, the arm of
 highest F (some goals met) is the design. A one-goal, position-only task runs exactly as before.
 
@@ -167,6 +168,13 @@ class BeamConfig:
     median CPU +8 %; for tool-axis tasks it lowered pick-place's F (0.711 -> 0.708), so those keep the
     brackets only."""
 
+    skip_repeated_fits: bool = True
+    """For a task with several goals or an orientation requirement, a fitted arm that repeats one already checked
+    (the same modules, every link within 1 mm and 0.01 rad) is not checked again: fits of different proposals
+    often converge to one arm, and its check would spend IK and a check to repeat the same refusal. Measured on
+    the validation suites (tool-down / pick-place 50 tasks, obstacle 100, alternated in one process): obstacle
+    mean F 0.7742 -> 0.7760 (100 met either way; `max_checks` 12 without the skip gave the same 0.7760), the
+    other two the same designs."""
     fit_seeds: bool = True
     """For a task with several goals or an orientation requirement, a fitted (or screened) arm's reach check
     starts from the fit's pose for each goal, before its own starts (`ReachChecker.check`'s seeds). Measured on
@@ -538,6 +546,7 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
     fit_config, max_fits = (config.fit, config.max_fits) if simple else (config.task_fit, config.task_max_fits)
     fits_after_success = config.bracket_fits_after_success if bracket_links and continuous \
         else config.task_fits_after_success
+    checked: list[Arrangement] = []  # fitted arms checked (a task's), for `skip_repeated_fits`
     for arrangement in order:
         if best is not None and 1.0 - lower_bound_cost(arrangement, weights, continuous) <= best[0] + 1e-12:
             continue  # cannot beat the best verified arm
@@ -571,6 +580,10 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
             seeds = fitted.joint_angles
             if best is not None and 1.0 - weights.cost(proposal) <= best[0]:
                 continue
+            if not simple and config.skip_repeated_fits:
+                if any(_same_arm(proposal, c) for c in checked):
+                    continue
+                checked.append(proposal)
         if excluded(proposal):
             continue
         if simple or not config.fit_seeds:
@@ -607,6 +620,19 @@ def _policy_search(policy: QPolicy, goal: Task | Goal, weights: Weights, *, cach
     evaluation = evaluate(chosen, task, weights, cache=cache)
     return PolicySearchResult(evaluation, len(ranked), checks, cache.ik_calls - ik_before + screen_ik,
                               time.perf_counter() - start, len(derived), fits)
+
+
+def _same_arm(a: Arrangement, b: Arrangement, extension_m: float = 1e-3, twist_rad: float = 1e-2) -> bool:
+    """The same modules, and every design variable within `extension_m` (extensions) or `twist_rad` (twists,
+    wrapped)."""
+    if [s.index for s in a.slots] != [s.index for s in b.slots]:
+        return False
+    for sa, sb in zip(a.slots, b.slots, strict=True):
+        for k, (u, v) in enumerate(zip(sa.values, sb.values, strict=True)):
+            diff = abs(u - v) if k == 0 else abs((u - v + np.pi) % (2 * np.pi) - np.pi)
+            if diff > (extension_m if k == 0 else twist_rad):
+                return False
+    return True
 
 
 def _screened_uniform_cost(policy: QPolicy, task: Task, weights: Weights, *, cache: ReachCache,

@@ -10,7 +10,7 @@ from armforge.catalog import load_catalog
 from armforge.designers import PolicySpec
 from armforge.designers.facade import design
 from armforge.designers.link_fit import fit_links
-from armforge.designers.policy_search import proposals
+from armforge.designers.policy_search import _same_arm, proposals
 from armforge.goal import Goal
 from armforge.kinematics import end_effector_position
 from armforge.objective import Weights
@@ -226,3 +226,18 @@ def test_the_screened_search_within_its_own_arms_cost_finds_exacts_optimum(monke
             patch.setattr(exact_module, "bounds_exclude", lambda arrangement, task: False)
             too_low = policy_search(policy, goal, cache=ReachCache(rng=np.random.default_rng(0)))
         assert too_low.objective == pytest.approx(exact.objective)
+
+
+def test_a_repeated_fit_is_the_same_arm_within_a_millimetre_and_a_wrapped_hundredth_of_a_radian() -> None:
+    hebi = load_catalog("hebi-x")
+
+    def arm(extension: float, twist: float, first: str = "X5-1") -> Arrangement:
+        return Arrangement.from_names(hebi, [first, ("X5-link", (0.3, 1.0)), "X5-1", ("X5-link", (extension, twist)),
+                                             "gripper"])
+
+    base = arm(0.25, 0.001)
+    assert _same_arm(base, arm(0.2505, 0.004))
+    assert _same_arm(base, arm(0.25, 2 * np.pi - 0.003))  # a twist just below 2 pi is one just above 0
+    assert not _same_arm(base, arm(0.252, 0.001))  # 2 mm longer
+    assert not _same_arm(base, arm(0.25, 0.05))
+    assert not _same_arm(base, arm(0.25, 0.001, first="X5-4"))  # another module
