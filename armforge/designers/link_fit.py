@@ -263,26 +263,33 @@ def fit_task(topology: Arrangement, task: Task, *, rng: np.random.Generator, con
 def _lift(chain: Chain, x: np.ndarray, residual: Any, jacobian: Any, errors: Any, low: np.ndarray,
           high: np.ndarray, ng: int, config: FitConfig, tol_m: float) -> tuple[np.ndarray, float]:
     """A reaching task fit `x` with its moving frames above `config.floor_margin_m` where a second least-squares
-    run from `x`, each frame origin's depth below the margin (m, `Chain.points`) added to the residual, finds
+    run from `x`, each frame origin's depth below the margin (m, `Chain.heights`) added to the residual, finds
     poses that still meet every goal and lie less deep; else `x` as it was. Returns (x, largest position error m)."""
     nj = chain.n_joints
     margin = config.floor_margin_m
     width = len(x)
-    columns = [np.r_[k * nj:(k + 1) * nj, ng * nj:width] for k in range(ng)]
+    columns = [list(range(k * nj, (k + 1) * nj)) + list(range(ng * nj, width)) for k in range(ng)]
+    last: list[Any] = [None, None]  # the latest (x bytes, depths): the LM asks the Jacobian where it just evaluated
 
     def depths(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(max(0, margin - z) of every moving frame of every goal's pose, their gradients over v)."""
-        values: list[np.ndarray] = []
-        grads: list[np.ndarray] = []
+        key = v.tobytes()
+        if last[0] == key:
+            return last[1]  # type: ignore[no-any-return]
+        values: list[float] = []
+        grads: list[list[float]] = []
         for cols in columns:
-            points, jacobians = chain.points(v[cols])
-            heights, rows = points[:, 2], jacobians[:, 2, :]
-            below = heights < margin
-            full = np.zeros((len(heights), width))
-            full[:, cols] = np.where(below[:, None], -rows, 0.0)
-            values.append(np.where(below, margin - heights, 0.0))
-            grads.append(full)
-        return np.concatenate(values), np.vstack(grads)
+            heights, rows = chain.heights(v[cols])
+            for z, row in zip(heights, rows, strict=True):
+                full = [0.0] * width
+                if z < margin:
+                    for c, g in zip(cols, row, strict=True):
+                        full[c] = -g
+                values.append(margin - z if z < margin else 0.0)
+                grads.append(full)
+        found = np.array(values), np.array(grads).reshape(len(values), width)
+        last[0], last[1] = key, found
+        return found
 
     before = float(depths(x)[0].sum())
     if before == 0.0:

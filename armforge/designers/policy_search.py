@@ -37,9 +37,10 @@ Proposals with the joints the task is expected to need (`min_joints`) come first
 each group cheapest first; links are fitted for every goal at once (`link_fit.fit_task`, the orientation
 in the residual, the poses lifted above the floor) with more starts (`task_fit`) and a larger IK budget
 (`task_max_ik_calls`), a fitted arm's check starts from the fit's poses (`fit_seeds`), a fit that repeats an
-arm already checked is not checked again (`skip_repeated_fits`), checks stop at the first goal missed, and once an arm meeting every goal is verified at most `task_fits_after_success`
-more fits look for a cheaper one. An arm meeting every goal beats any that does not; with none, the arm of
-highest F (some goals met) is the design. A one-goal, position-only task runs exactly as before.
+arm already checked is not checked again (`skip_repeated_fits`), checks stop at the first goal missed, and
+once an arm meeting every goal is verified at most `task_fits_after_success` more fits look for a cheaper one.
+An arm meeting every goal beats any that does not; with none, the arm of highest F (some goals met)
+is the design. A one-goal, position-only task runs exactly as before.
 
 Works with any policy exposing `catalog`, `max_modules` and `q_values(arrangement, goal)`
 (`armforge.rl.rollout.QPolicy`): either Q-values (n_modules,) with -inf on invalid modules

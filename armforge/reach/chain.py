@@ -258,48 +258,51 @@ class Chain:
                 rows[base + 2][column] += w[0] * v[1] - w[1] * v[0]
         return rows
 
-    def points(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(positions (k, 3) m of every frame origin the joints or links move, their Jacobians (k, 3, len(x))).
+    def heights(self, x: np.ndarray) -> tuple[list[float], list[list[float]]]:
+        """(z m of every frame origin the joints or links move, each one's gradient over x) for x (as `tip`).
 
-        The frames after each step, from the first that moves, to the tool (x as for `tip`): where the arm
-        meets the floor or an obstacle first (a module's geometry lies around them). Jacobians as in
-        `frame_and_jacobian`."""
+        The frames after each step, from the first that moves, to the tool: where the arm meets the floor
+        first (a module's geometry lies around them). The poses as in `frame`; the gradients are the z rows of
+        the origins' Jacobians (as `frame_and_jacobian`'s), in plain floats."""
         rot = np.eye(3)
         pos = np.zeros(3)
         joint, column = 0, self.n_joints
-        turns: list[tuple[int, np.ndarray, np.ndarray]] = []  # (column, axis, pivot) of each rotation so far
-        moves: list[tuple[int, np.ndarray]] = []  # (column, direction of a straight move) so far
-        points: list[np.ndarray] = []
-        jacobians: list[np.ndarray] = []
+        width = len(x)
+        moves: list[tuple[int, float]] = []  # (column, dz) of each straight move of the links so far
+        turns: list[tuple[int, list[float], list[float]]] = []  # (column, axis, pivot) of each rotation so far
+        heights: list[float] = []
+        rows: list[list[float]] = []
         for kind, r, p in self._steps:
             if kind == _LINK:
                 e, t = x[column], x[column + 1]
                 c, s = math.cos(t), math.sin(t)
-                moves.append((column, rot[:, 0].copy()))
-                moves.append((column + 1, rot @ np.array([0.0, -c * LINK_OFFSET_M, -s * LINK_OFFSET_M])))
+                moves.append((column, float(rot[2, 0])))
+                moves.append((column + 1, float((rot @ np.array([0.0, -c * LINK_OFFSET_M, -s * LINK_OFFSET_M]))[2])))
                 pos = pos + rot @ np.array([e, -s * LINK_OFFSET_M, LINK_OFFSET_M * (1.0 + c)])
-                turns.append((column + 1, rot[:, 0].copy(), pos))
+                turns.append((column + 1, rot[:, 0].tolist(), pos.tolist()))
                 column += 2
                 _turn(rot, 1, 2, c, s)
             else:
                 pos = pos + rot @ p
                 rot = rot @ r
                 if kind == _JOINT:
-                    turns.append((joint, rot[:, 2].copy(), pos))
+                    turns.append((joint, rot[:, 2].tolist(), pos.tolist()))
                     c, s = math.cos(x[joint]), math.sin(x[joint])
                     joint += 1
                     _turn(rot, 0, 1, c, s)
-            jac = np.zeros((3, len(x)))
-            for col, direction in moves:
-                jac[:, col] += direction
-            for col, axis, pivot in turns:
-                arm = pos - pivot
-                jac[:, col] += (axis[1] * arm[2] - axis[2] * arm[1], axis[2] * arm[0] - axis[0] * arm[2],
-                                axis[0] * arm[1] - axis[1] * arm[0])
-            if np.any(jac):
-                points.append(pos.copy())
-                jacobians.append(jac)
-        return np.array(points).reshape(len(points), 3), np.array(jacobians).reshape(len(points), 3, len(x))
+            px, py, pz = pos.tolist()
+            row = [0.0] * width
+            for col, dz in moves:
+                row[col] += dz
+            moved = bool(moves)  # a link's extension moves every origin after it
+            for col, (ax, ay, az), (ox, oy, oz) in turns:
+                dx, dy, dzz = px - ox, py - oy, pz - oz
+                row[col] += ax * dy - ay * dx
+                moved = moved or ay * dzz - az * dy != 0.0 or az * dx - ax * dzz != 0.0 or ax * dy - ay * dx != 0.0
+            if moved:
+                heights.append(pz)
+                rows.append(row)
+        return heights, rows
 
     def tip_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tool position (3,) m and its analytic Jacobian (3, len(x)) with respect to x (same layout as `tip`)."""

@@ -45,7 +45,7 @@ def test_chain_tip_is_the_kinematics_tool_point() -> None:
 
 
 @pytest.mark.parametrize("names", ARMS)
-def test_points_are_the_moving_frames_and_their_jacobians_derivatives(names: list) -> None:
+def test_heights_are_the_moving_frames_and_their_gradients_derivatives(names: list) -> None:
     arm = Arrangement.from_names(HEBI, names)
     chain = Chain(arm)
     rng = np.random.default_rng(1)
@@ -54,16 +54,17 @@ def test_points_are_the_moving_frames_and_their_jacobians_derivatives(names: lis
     for _ in range(4):
         angles = rng.uniform(-3, 3, chain.n_joints)
         x = np.concatenate([angles, links])
-        points, jacobians = chain.points(x)
-        # Every point is the origin of one of the modules' frames (armforge.kinematics, a second implementation),
-        # the last one the tool's.
-        origins = [f[:3, 3] for f in frames(arm, angles)]
-        assert all(min(np.linalg.norm(p - o) for o in origins) < 1e-9 for p in points)
-        assert points[-1] == pytest.approx(end_effector_position(arm, angles), abs=1e-9)
-        numeric = np.stack([(chain.points(x + d)[0] - chain.points(x - d)[0]) / 2e-7 for d in np.eye(n) * 1e-7],
-                           axis=-1)
-        assert jacobians.shape == (len(points), 3, n)
-        assert np.abs(jacobians - numeric).max() < 1e-6
+        heights, rows = chain.heights(x)
+        # Every height is the z of a module frame's origin (armforge.kinematics, a second implementation), the
+        # last one the tool's; every module frame after the first joint's is among them.
+        zs = [float(f[2, 3]) for f in frames(arm, angles)]
+        assert all(min(abs(h - z) for z in zs) < 1e-9 for h in heights)
+        assert heights[-1] == pytest.approx(end_effector_position(arm, angles)[2], abs=1e-9)
+        assert len(heights) >= chain.n_joints
+        numeric = np.column_stack([(np.array(chain.heights(x + d)[0]) - np.array(chain.heights(x - d)[0])) / 2e-7
+                                   for d in np.eye(n) * 1e-7])
+        assert np.array(rows).shape == (len(heights), n)
+        assert np.abs(np.array(rows) - numeric).max() < 1e-6
 
 
 def test_a_fit_below_the_floor_margin_is_lifted_and_still_meets_its_goals() -> None:
