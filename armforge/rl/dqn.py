@@ -480,147 +480,202 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
     rng = np.random.default_rng(seed)
     reach = reach_source(cat, ik_rounds=config.ik_rounds, ik_restarts=config.ik_restarts,
                          tolerance_m=config.tolerance_m)
-    updating: Updates | None = None
-    try:
-        envs = [ModularArmEnv(cat, conditioned=True, screened=reach, tolerance_m=config.tolerance_m)
-                for _ in range(config.envs)]
-        env = envs[0]
-        slots, n = env.max_modules, env.n_modules
+    try:  # the reach process never outlives the run (an error, a stop)
+        run = _Run(config, cat, reach, rng, seed, weights, out_dir)
+        if resume:
+            run.resume()
+        return run.train(episodes, callback, command, resumed=resume)
+    finally:
+        reach.close()
+
+
+class _Run:
+    """One DQN training run: its environments, learner, counters and files (`train_dqn`).
+
+    `train` alternates vector steps (every active environment's action, chosen by Boltzmann exploration over
+    the Q-values, or uniformly during the first `random_episodes`; the gradient steps in a second thread,
+    `Updates`) with recording the episodes the last vector step ended (hindsight copies into the replay,
+    metrics, validation, checkpoints), in order: the draws from the run's Generator, and so the tensors,
+    depend on nothing else.
+    """
+
+    def __init__(self, config: DQNConfig, cat: Catalog, reach: Any, rng: np.random.Generator, seed: int,
+                 weights: Weights, out_dir: Path) -> None:
+        self.config, self.cat, self.reach, self.rng, self.seed, self.weights = config, cat, reach, rng, seed, weights
+        self.envs = [ModularArmEnv(cat, conditioned=True, screened=reach, tolerance_m=config.tolerance_m)
+                     for _ in range(config.envs)]
+        self.slots, self.n = self.envs[0].max_modules, self.envs[0].n_modules
         tasks = TrainingTasks(seed, task_mix(config),
                               fixed_goal=Goal.parse(list(config.goal_m)) if config.goal_m else None,
                               fixed_weights=None if config.sample_weights else weights)
-        vector = VectorEpisodes(envs, tasks, lambda e: encode(e.indices, n, slots))
-        learner = _Learner(config, slots, n, rng)
-        weight_mix = WeightMix()
-        stats = RecentStats()
+        self.vector = VectorEpisodes(self.envs, tasks, lambda e: encode(e.indices, self.n, self.slots))
+        self.learner = _Learner(config, self.slots, self.n, rng)
+        self.weight_mix = WeightMix()
+        self.stats = RecentStats()
         out_dir.mkdir(parents=True, exist_ok=True)
-        checkpoint_path, metrics_path, policy_path = (out_dir / CHECKPOINT_NAME, out_dir / METRICS_NAME,
-                                                      out_dir / POLICY_NAME)
-        finished, total_steps = 0, 0
-        pending: list[Episode] = []
-        validation: list[dict[str, Any]] | None = None
-        if resume:
-            state = load_checkpoint(checkpoint_path)
-            if state.get("algorithm") != ALGORITHM or _saved_config(state) != _config_json(config) \
-                    or state.get("catalog_sha256") != cat.sha256 or state.get("seed") != seed:
-                raise ConfigError(f"cannot resume: {checkpoint_path} was written by a different run "
-                                  "(algorithm, catalog, seed or hyperparameters differ)")
-            learner.q_net.load_state_dict(state["q_net"])
-            learner.target_net.load_state_dict(state["target_net"])
-            learner.optimizer.load_state_dict(state["optimizer"])
-            learner.buffer.load_state(state["buffer"])
-            learner.gradient_steps, learner.last_loss = int(state["gradient_steps"]), float(state["last_loss"])
-            restore_numpy_rng(rng, state["rng"])
-            stats.load(state["stats"])
-            finished, total_steps = int(state["episode"]), int(state["total_steps"])
-            validation = state["validation"]
-            vector.load(state["vector"], lambda _env, action, _u: action)
-            pending = [_restore_episode(e) for e in state["pending"]]
-        metrics = MetricsLog(metrics_path, resume_from_episode=finished if resume else None)
+        self.checkpoint_path, self.metrics_path, self.policy_path = (out_dir / CHECKPOINT_NAME,
+                                                                     out_dir / METRICS_NAME, out_dir / POLICY_NAME)
+        self.finished, self.total_steps = 0, 0
+        self.pending: list[Episode] = []  # episodes the last vector step ended, not yet recorded
+        self.validation: list[dict[str, Any]] | None = None
+        self.metrics: MetricsLog | None = None
 
-        def checkpoint() -> None:
-            save_checkpoint(checkpoint_path, {
-                "algorithm": ALGORITHM, "config": json.dumps(asdict(config)), "catalog_sha256": cat.sha256,
-                "seed": seed,
-                "episode": finished, "total_steps": total_steps, "q_net": learner.q_net.state_dict(),
-                "target_net": learner.target_net.state_dict(), "optimizer": learner.optimizer.state_dict(),
-                "buffer": learner.buffer.state(), "gradient_steps": learner.gradient_steps,
-                "last_loss": learner.last_loss, "rng": numpy_rng_state(rng), "stats": stats.state(),
-                "validation": validation, "vector": vector.state(), "pending": [_saved_episode(e) for e in pending]})
-            metrics.flush()
+    def resume(self) -> None:
+        """Continue from the run's checkpoint, which this run's settings must have written."""
+        state = load_checkpoint(self.checkpoint_path)
+        if state.get("algorithm") != ALGORITHM or _saved_config(state) != _config_json(self.config) \
+                or state.get("catalog_sha256") != self.cat.sha256 or state.get("seed") != self.seed:
+            raise ConfigError(f"cannot resume: {self.checkpoint_path} was written by a different run "
+                              "(algorithm, catalog, seed or hyperparameters differ)")
+        learner = self.learner
+        learner.q_net.load_state_dict(state["q_net"])
+        learner.target_net.load_state_dict(state["target_net"])
+        learner.optimizer.load_state_dict(state["optimizer"])
+        learner.buffer.load_state(state["buffer"])
+        learner.gradient_steps, learner.last_loss = int(state["gradient_steps"]), float(state["last_loss"])
+        restore_numpy_rng(self.rng, state["rng"])
+        self.stats.load(state["stats"])
+        self.finished, self.total_steps = int(state["episode"]), int(state["total_steps"])
+        self.validation = state["validation"]
+        self.vector.load(state["vector"], lambda _env, action, _u: action)
+        self.pending = [_restore_episode(e) for e in state["pending"]]
 
-        def store(episode: Episode) -> None:
-            extra = [weight_mix.draw(rng) for _ in range(config.hindsight_weights)]
-            for condition, rewards in hindsight(episode, env, config.her, extra, env.bound):
-                for step, reward in zip(episode.steps, rewards, strict=True):
-                    learner.buffer.add(codes=step.state, next_codes=step.next_state, weights=condition.weights,
-                                       goals=condition.goals, task=condition.task, action=step.action, reward=reward,
-                                       done=float(step.done), next_mask=step.next_mask)
+    def checkpoint(self) -> None:
+        learner = self.learner
+        save_checkpoint(self.checkpoint_path, {
+            "algorithm": ALGORITHM, "config": json.dumps(asdict(self.config)), "catalog_sha256": self.cat.sha256,
+            "seed": self.seed,
+            "episode": self.finished, "total_steps": self.total_steps, "q_net": learner.q_net.state_dict(),
+            "target_net": learner.target_net.state_dict(), "optimizer": learner.optimizer.state_dict(),
+            "buffer": learner.buffer.state(), "gradient_steps": learner.gradient_steps,
+            "last_loss": learner.last_loss, "rng": numpy_rng_state(self.rng), "stats": self.stats.state(),
+            "validation": self.validation, "vector": self.vector.state(),
+            "pending": [_saved_episode(e) for e in self.pending]})
+        assert self.metrics is not None
+        self.metrics.flush()
 
+    def train(self, episodes: int, callback: Callback | None, command: str | None, *, resumed: bool) -> TrainResult:
+        """Run until `episodes` are recorded (or `callback` returns False), then write the policy."""
+        self.metrics = MetricsLog(self.metrics_path, resume_from_episode=self.finished if resumed else None)
         timer = Timer()
         stopped = False
-        updating = Updates(learner)
-        while finished < episodes:
-            updating.join()  # the last vector step's gradient steps, before anything reads the net or the replay
-            while pending and finished < episodes:  # episodes that ended in the last vector step, in order
-                episode = pending.pop(0)
-                store(episode)
-                finished += 1
-                timer.tick()
-                temperature = config.temperature(episode.index)
-                success = bool(episode.info.get("is_success", False))
-                stats.add(episode.episode_return, success)
-                metrics.write({**episode_record(episode, finished, temperature),
-                               "arrangement": [cat.modules[s.action].name for s in episode.steps],
-                               "end_effector_m": episode.info.get("end_effector_m")})
-                if finished % config.validate_every == 0 or finished == episodes:
-                    # a policy of the net as it is now (DQNPolicy copies the weights it designs with)
-                    validation = _validate(DQNPolicy(learner.q_net, cat, max_modules=slots), reach,
-                                           DEFAULT_WEIGHTS)
-                    learner.q_net.train()
-                    metrics.write({"episode": finished, "validation": validation})
-                progress = Progress(
-                    algorithm=ALGORITHM, episode=finished, total_episodes=episodes, mean_reward=stats.mean_reward,
-                    success_rate=stats.success_rate, episodes_per_s=timer.rate, elapsed_s=timer.elapsed_s,
-                    validation_success=None if validation is None else float(
-                        np.mean([v["reached"] for v in validation])),
-                    validation=validation, extra={"temperature": temperature, "loss": learner.last_loss,
-                                                  "buffer": float(len(learner.buffer))})
-                if finished % config.checkpoint_every == 0:
-                    checkpoint()
-                if callback is not None and callback(progress) is False:
-                    stopped = finished < episodes
+        updating = Updates(self.learner)
+        try:
+            while self.finished < episodes:
+                updating.join()  # the last vector step's gradient steps, before anything reads the net or the replay
+                while self.pending and self.finished < episodes:  # in the order the last vector step ended them
+                    progress = self._record(self.pending.pop(0), episodes, timer)
+                    if self.finished % self.config.checkpoint_every == 0:
+                        self.checkpoint()
+                    if callback is not None and callback(progress) is False:
+                        stopped = self.finished < episodes
+                        break
+                if stopped or self.finished >= episodes:
                     break
-            if stopped or finished >= episodes:
-                break
-            vector.fill()
-            active = vector.active
-            learned = [(i, e) for i, e in active if e.index >= config.random_episodes]
-            q_rows: dict[int, np.ndarray] = {}
-            if learned:
-                codes = np.stack([encode(envs[i].indices, n, slots) for i, _ in learned])
-                conditions = [e.condition for _, e in learned]
-                q = learner.q_values(codes, np.stack([c.weights for c in conditions]),
-                                     np.stack([c.goals for c in conditions]), np.stack([c.task for c in conditions]))
-                q_rows = {i: row for (i, _), row in zip(learned, q, strict=True)}
-            actions = []
-            for i, episode in active:  # each choice reads only its own environment's mask: all are chosen first
-                valid = np.flatnonzero(vector.masks[i])
-                if i not in q_rows:
-                    actions.append((i, int(rng.choice(valid))))
-                else:
-                    values = q_rows[i][valid]
-                    probs = np.exp((values - values.max()) / config.temperature(episode.index))
-                    actions.append((i, int(valid[rng.choice(len(valid), p=probs / probs.sum())])))
-            before, total_steps = total_steps, total_steps + len(active)
-            if len(learner.buffer) >= config.learning_starts:
-                updating.start(total_steps // config.train_every - before // config.train_every)
-            for i, action in actions:  # the checks of the arms this step finishes start now, side by side
-                if cat.modules[action].is_end_effector:
-                    reach.prefetch(Arrangement(cat, (*envs[i].arrangement.slots, Slot(action))), envs[i].task)
-            for i, action in actions:
-                ended = vector.step(i, action, action)
-                if ended is not None:
-                    pending.append(ended)
-        updating.close()
-        checkpoint()
-        metrics.close()
-        summary = {"episodes": finished, **reach.counters(),
-                   "mean_reward_last_100": stats.mean_reward, "success_rate_last_100": stats.success_rate,
+                self._vector_step(updating)
+            updating.close()
+        finally:  # the update thread never outlives the run (an error, a stop)
+            with contextlib.suppress(Exception):  # the error on its way out is the one to see
+                updating.close()
+        self.checkpoint()
+        self.metrics.close()
+        return self._finish(stopped, timer, command)
+
+    def _store(self, episode: Episode) -> None:
+        """The episode and its hindsight copies (other tasks, other weights) into the replay."""
+        config, learner = self.config, self.learner
+        extra = [self.weight_mix.draw(self.rng) for _ in range(config.hindsight_weights)]
+        env = self.envs[0]
+        for condition, rewards in hindsight(episode, env, config.her, extra, env.bound):
+            for step, reward in zip(episode.steps, rewards, strict=True):
+                learner.buffer.add(codes=step.state, next_codes=step.next_state, weights=condition.weights,
+                                   goals=condition.goals, task=condition.task, action=step.action, reward=reward,
+                                   done=float(step.done), next_mask=step.next_mask)
+
+    def _record(self, episode: Episode, episodes: int, timer: Timer) -> Progress:
+        """Store a finished episode, count it, log it (validating the net every `validate_every`)."""
+        config, learner, cat = self.config, self.learner, self.cat
+        assert self.metrics is not None
+        self._store(episode)
+        self.finished += 1
+        timer.tick()
+        temperature = config.temperature(episode.index)
+        self.stats.add(episode.episode_return, bool(episode.info.get("is_success", False)))
+        self.metrics.write({**episode_record(episode, self.finished, temperature),
+                            "arrangement": [cat.modules[s.action].name for s in episode.steps],
+                            "end_effector_m": episode.info.get("end_effector_m")})
+        if self.finished % config.validate_every == 0 or self.finished == episodes:
+            # a policy of the net as it is now (DQNPolicy copies the weights it designs with)
+            self.validation = _validate(DQNPolicy(learner.q_net, cat, max_modules=self.slots), self.reach,
+                                        DEFAULT_WEIGHTS)
+            learner.q_net.train()
+            self.metrics.write({"episode": self.finished, "validation": self.validation})
+        validation = self.validation
+        return Progress(
+            algorithm=ALGORITHM, episode=self.finished, total_episodes=episodes, mean_reward=self.stats.mean_reward,
+            success_rate=self.stats.success_rate, episodes_per_s=timer.rate, elapsed_s=timer.elapsed_s,
+            validation_success=None if validation is None else float(np.mean([v["reached"] for v in validation])),
+            validation=validation, extra={"temperature": temperature, "loss": learner.last_loss,
+                                          "buffer": float(len(learner.buffer))})
+
+    def _vector_step(self, updating: Updates) -> None:
+        """One action in every active environment: the actions first, then the gradient steps start, then the
+        reach checks of the arms this step finishes, then the environments step."""
+        config, cat, envs, vector = self.config, self.cat, self.envs, self.vector
+        vector.fill()
+        actions = self._actions(vector.active)
+        before = self.total_steps
+        self.total_steps += len(actions)
+        if len(self.learner.buffer) >= config.learning_starts:
+            updating.start(self.total_steps // config.train_every - before // config.train_every)
+        for i, action in actions:  # the checks of the arms this step finishes start now, side by side
+            if cat.modules[action].is_end_effector:
+                self.reach.prefetch(Arrangement(cat, (*envs[i].arrangement.slots, Slot(action))), envs[i].task)
+        for i, action in actions:
+            ended = vector.step(i, action, action)
+            if ended is not None:
+                self.pending.append(ended)
+
+    def _actions(self, active: list[tuple[int, Episode]]) -> list[tuple[int, int]]:
+        """(environment, module) for every active environment: uniform over the valid modules during the first
+        `random_episodes`, else Boltzmann over the Q-values at the episode's temperature. Each choice reads only
+        its own environment's mask, so all are chosen before any environment steps."""
+        config, rng, n, slots = self.config, self.rng, self.n, self.slots
+        learned = [(i, e) for i, e in active if e.index >= config.random_episodes]
+        q_rows: dict[int, np.ndarray] = {}
+        if learned:
+            codes = np.stack([encode(self.envs[i].indices, n, slots) for i, _ in learned])
+            conditions = [e.condition for _, e in learned]
+            q = self.learner.q_values(codes, np.stack([c.weights for c in conditions]),
+                                      np.stack([c.goals for c in conditions]), np.stack([c.task for c in conditions]))
+            q_rows = {i: row for (i, _), row in zip(learned, q, strict=True)}
+        actions = []
+        for i, episode in active:
+            valid = np.flatnonzero(self.vector.masks[i])
+            if i not in q_rows:
+                actions.append((i, int(rng.choice(valid))))
+            else:
+                values = q_rows[i][valid]
+                probs = np.exp((values - values.max()) / config.temperature(episode.index))
+                actions.append((i, int(valid[rng.choice(len(valid), p=probs / probs.sum())])))
+        return actions
+
+    def _finish(self, stopped: bool, timer: Timer, command: str | None) -> TrainResult:
+        """The run's summary and its policy file."""
+        validation = self.validation
+        summary = {"episodes": self.finished, **self.reach.counters(),
+                   "mean_reward_last_100": self.stats.mean_reward, "success_rate_last_100": self.stats.success_rate,
                    "episodes_per_s": timer.rate, "validation": validation,
                    "validation_success": None if validation is None else float(
                        np.mean([v["reached"] for v in validation]))}
-        meta = policy_metadata(algorithm=ALGORITHM, catalog=cat, hyperparameters=config, weights=weights,
-                               seed=seed, episodes=finished, metrics=summary, command=command,
-                               extra={"max_modules": slots, "tolerance_m": config.tolerance_m, "inputs": INPUTS})
-        save_policy(policy_path, {"q_net": learner.q_net.state_dict()}, meta)
-        return TrainResult(ALGORITHM, policy_path, checkpoint_path, metrics_path, finished, stopped, summary)
-    finally:  # the reach process and the update thread never outlive the run (an error, a stop)
-        if updating is not None:
-            with contextlib.suppress(Exception):  # the error on its way out is the one to see
-                updating.close()
-        reach.close()
-
+        meta = policy_metadata(algorithm=ALGORITHM, catalog=self.cat, hyperparameters=self.config,
+                               weights=self.weights, seed=self.seed, episodes=self.finished, metrics=summary,
+                               command=command,
+                               extra={"max_modules": self.slots, "tolerance_m": self.config.tolerance_m,
+                                      "inputs": INPUTS})
+        save_policy(self.policy_path, {"q_net": self.learner.q_net.state_dict()}, meta)
+        return TrainResult(ALGORITHM, self.policy_path, self.checkpoint_path, self.metrics_path, self.finished,
+                           stopped, summary)
 
 def _config_json(config: DQNConfig) -> dict[str, Any]:
     """A config as its checkpoint stores it, parsed back (tuples as lists)."""
