@@ -183,5 +183,12 @@ def allowed_next(catalog: Catalog, arrangement: Arrangement | Sequence[int],
 
 def follows_rules(catalog: Catalog, indices: Sequence[int], max_modules: int | None = None) -> bool:
     """True when every module of the sequence of catalog indices may follow the ones before it
-    (`allowed_next` at each prefix, with the same `max_modules`)."""
-    return all(allowed_next(catalog, indices[:k], max_modules)[i] for k, i in enumerate(indices))
+    (`allowed_next` at each prefix, with the same `max_modules`, one module at a time)."""
+    limit = max_modules or catalog.max_modules
+    finish = catalog.finish_steps
+    offered: str | None = catalog.base_output
+    for k, i in enumerate(indices):
+        if k >= limit or offered is None or not catalog.accepts(offered, i) or finish[i] > limit - k - 1:
+            return False
+        offered = catalog.modules[i].output
+    return True

@@ -187,6 +187,11 @@ class Catalog:
         accepts: dict[str, np.ndarray] = self._accepts  # type: ignore[attr-defined]
         return accepts[interface].copy()
 
+    def accepts(self, interface: str, index: int) -> bool:
+        """Whether module `index` accepts `interface` at its input (`accepting`'s entry, without a copy)."""
+        accepts: dict[str, np.ndarray] = self._accepts  # type: ignore[attr-defined]
+        return bool(accepts[interface][index])
+
     @property
     def finish_steps(self) -> np.ndarray:
         """(n_modules,) int: the fewest modules that must follow each module to end with an end-effector."""

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from armforge.arrangement import Arrangement, Slot, allowed_next
+from armforge.arrangement import Arrangement, Slot, allowed_next, follows_rules
 from armforge.catalog import Catalog, load_catalog, parse_catalog
 from armforge.errors import ArrangementError, CatalogError
 
@@ -136,3 +136,25 @@ def test_mass_joints_and_json_round_trip():
 def test_bad_arrangement_json(data, message):
     with pytest.raises(ArrangementError, match=message):
         Arrangement.from_json(HEBI, data)
+
+
+@pytest.mark.parametrize("name", ["paper-mini", "hebi-x"])
+def test_follows_rules_is_allowed_next_at_every_prefix(name: str) -> None:
+    catalog = load_catalog(name)
+    rng = np.random.default_rng(0)
+    agree = {True: 0, False: 0}
+    for _ in range(400):
+        length = int(rng.integers(0, catalog.max_modules + 2))
+        indices = [int(i) for i in rng.integers(0, len(catalog), length)]
+        if rng.random() < 0.5:  # half the sequences grown by the rules, so that many of them follow them
+            indices = []
+            for _ in range(length):
+                allowed = np.flatnonzero(allowed_next(catalog, indices))
+                if len(allowed) == 0:
+                    break
+                indices.append(int(rng.choice(allowed)))
+        for limit in (None, 4):
+            expected = all(allowed_next(catalog, indices[:k], limit)[i] for k, i in enumerate(indices))
+            assert follows_rules(catalog, indices, limit) == expected
+            agree[expected] += 1
+    assert agree[True] > 50 and agree[False] > 50
