@@ -262,15 +262,20 @@ def test_artifacts_from_before_conditioning_load_and_design_as_before() -> None:
     from armforge.designers.facade import design
     from armforge.rl.dqn import LegacyDQNPolicy
 
-    artifact = load_policy(shipped_policy_path("paper-mini-dqn"))  # trained before conditioning
+    # the paper-mini-dqn shipped until 2026-12-16 (c5be06e's `armforge train dqn --catalog paper-mini --episodes 4000
+    # --seed 0`), trained before conditioning; kept as test data since the shipped one is conditioned
+    before = Path(__file__).parent / "data" / "paper-mini-dqn-before-conditioning.pt"
+    artifact = load_policy(before)
     assert "inputs" not in artifact.metadata
     policy = DQNPolicy.from_artifact(artifact)
     assert isinstance(policy, LegacyDQNPolicy)
     arm = policy.greedy(GOAL)
     assert arm.is_complete
     assert policy.greedy(GOAL, Weights(1.0, 1.0)).slots == arm.slots  # one weight setting: ignored
-    made = design(GOAL, Weights(), policy=PolicySpec("paper-mini-dqn", "greedy"), catalog="paper-mini")
+    made = design(GOAL, Weights(), policy=PolicySpec(str(before), "greedy"), catalog="paper-mini")
     assert made.evaluation.arrangement.slots == arm.slots
+    shipped = load_policy(shipped_policy_path("paper-mini-dqn"))  # retrained with today's trainer: conditioned
+    assert shipped.metadata["inputs"] == ["arrangement", "weights", "task"]
 
 
 def test_design_greedy_flag_rolls_out_whatever_mode_is_named(tmp_path: Path,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -176,7 +178,7 @@ def test_a_task_bound_guide_is_asked_once_and_expects_one_joint_fewer_for_a_tool
 
     task = Task.parse({"goals": [{"position": [0.3, 0.1, 0.1], "tool_axis": [0, 0, -1], "axis_tolerance_deg": 10}]})
     shipped, _ = load_designer(resolve_policy("hebi-x-dqn")[1])
-    legacy, _ = load_designer(resolve_policy("paper-mini-dqn")[1])
+    legacy, _ = load_designer(Path(__file__).parent / "data" / "paper-mini-dqn-before-conditioning.pt")
     assert _bound_to_task(bind_designer(shipped, task, Weights()))  # the conditioned hebi-x guide
     assert not _bound_to_task(shipped) and not _bound_to_task(bind_designer(legacy, task, Weights()))
     with pytest.raises(ConfigError, match="bound_fewer_joints"):
