@@ -306,7 +306,6 @@ class ReachChecker:
         rng = rng if rng is not None else np.random.default_rng(0)
         body = self._body(urdf) if urdf is not None else self._arm_body(arrangement)
         obstacles = self._obstacle_bodies(task)
-        p = self._p()
         n = len(body.joint_indices)
         ratings = joint_ratings_nm(arrangement)
         best_q = np.zeros(n)
@@ -324,31 +323,15 @@ class ReachChecker:
         restarts_used = 0
         s = self.settings
         if n > 0 and found is None:
-            goal_list = target.tolist()
             for restart in range(len(seeds) + s.restarts + 1):
-                q = _start(seeds, restart, n, rng)
+                start_err, start_q, start_pos, used = self._ik_rounds(body, _start(seeds, restart, n, rng), target,
+                                                                      tolerance_m)
+                calls += used
                 restarts_used = restart
-                self._set_and_measure(body, q)
-                previous = math.inf
-                start_err, start_q, start_pos = math.inf, q, best_pos
-                for _ in range(s.rounds):
-                    solution = p.calculateInverseKinematics(
-                        body.body_id, body.ee_link, goal_list, solver=p.IK_DLS,
-                        maxNumIterations=s.iterations, residualThreshold=s.residual_threshold,
-                        jointDamping=[s.damping] * n)
-                    calls += 1
-                    q = _wrap(np.asarray(solution[:n], dtype=float))
-                    if not np.all(np.isfinite(q)):
-                        break
-                    pos = self._set_and_measure(body, q)
-                    err = float(np.linalg.norm(pos - target))
-                    if err < best_err:
-                        best_err, best_q, best_pos = err, q, pos
-                    if err < start_err:
-                        start_err, start_q, start_pos = err, q, pos
-                    if err < tolerance_m * 0.05 or previous - err < 1e-6:
-                        break
-                    previous = err
+                if start_pos is None:  # no round gave finite angles
+                    continue
+                if start_err < best_err:
+                    best_err, best_q, best_pos = start_err, start_q, start_pos
                 if start_err < tolerance_m:
                     verdict = self._judge(body, arrangement, start_q, ratings, task, complete=False,
                                           obstacles=obstacles)
@@ -374,7 +357,6 @@ class ReachChecker:
         tolerance_m = task.tolerance_m
         body = self._body(urdf) if urdf is not None else self._arm_body(arrangement)
         obstacles = self._obstacle_bodies(task)
-        p = self._p()
         n = len(body.joint_indices)
         ratings = joint_ratings_nm(arrangement)
         if body.chain is None:
@@ -414,29 +396,11 @@ class ReachChecker:
         calls = 0
         restarts_used = 0
         s = self.settings
-        goal_list = target.tolist()
         if n > 0 and found is None:
             for restart in range(len(seeds) + s.pose_restarts + 1):
-                q = _start(seeds, restart, n, rng)
+                _, start_q, _, used = self._ik_rounds(body, _start(seeds, restart, n, rng), target, tolerance_m)
+                calls += used
                 restarts_used = restart
-                self._set_and_measure(body, q)
-                previous = math.inf
-                start_err, start_q = math.inf, q
-                for _ in range(s.rounds):
-                    solution = p.calculateInverseKinematics(
-                        body.body_id, body.ee_link, goal_list, solver=p.IK_DLS,
-                        maxNumIterations=s.iterations, residualThreshold=s.residual_threshold,
-                        jointDamping=[s.damping] * n)
-                    calls += 1
-                    q = _wrap(np.asarray(solution[:n], dtype=float))
-                    if not np.all(np.isfinite(q)):
-                        break
-                    err = float(np.linalg.norm(self._set_and_measure(body, q) - target))
-                    if err < start_err:
-                        start_err, start_q = err, q
-                    if err < tolerance_m * 0.05 or previous - err < 1e-6:
-                        break
-                    previous = err
                 calls += 1  # the orientation solve counts as one more IK call
                 consider(_wrap(solve_orientation(chain, start_q, goal, tolerance_m)))
                 if found is not None:
@@ -445,6 +409,38 @@ class ReachChecker:
         q, pos, rot, err, verdict = chosen or best
         return self._result(body, arrangement, task, ratings, obstacles, q, pos, rot, err, verdict,
                             found is not None, calls, restarts_used)
+
+    def _ik_rounds(self, body: _Body, q: np.ndarray, target: np.ndarray, tolerance_m: float
+                   ) -> tuple[float, np.ndarray, np.ndarray | None, int]:
+        """IK_DLS rounds toward the tool position `target` from the joint angles `q` (one start of a check):
+        each round from where the last one ended, until within 5 % of the tolerance, no longer improving, or
+        `rounds` are spent. Returns (the start's smallest position error m, its angles, its tool position by
+        PyBullet's FK (None when no round gave finite angles), IK calls)."""
+        p = self._p()
+        s = self.settings
+        n = len(body.joint_indices)
+        goal_list = target.tolist()
+        self._set_and_measure(body, q)
+        previous = math.inf
+        start_err, start_q, start_pos = math.inf, q, None
+        calls = 0
+        for _ in range(s.rounds):
+            solution = p.calculateInverseKinematics(
+                body.body_id, body.ee_link, goal_list, solver=p.IK_DLS,
+                maxNumIterations=s.iterations, residualThreshold=s.residual_threshold,
+                jointDamping=[s.damping] * n)
+            calls += 1
+            q = _wrap(np.asarray(solution[:n], dtype=float))
+            if not np.all(np.isfinite(q)):
+                break
+            pos = self._set_and_measure(body, q)
+            err = float(np.linalg.norm(pos - target))
+            if err < start_err:
+                start_err, start_q, start_pos = err, q, pos
+            if err < tolerance_m * 0.05 or previous - err < 1e-6:
+                break
+            previous = err
+        return start_err, start_q, start_pos, calls
 
     def _result(self, body: _Body, arrangement: Arrangement, task: Task, ratings: np.ndarray,
                 obstacles: list[ObstacleBody], q: np.ndarray, pos: np.ndarray, rot: np.ndarray, err: float,
