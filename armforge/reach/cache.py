@@ -76,8 +76,7 @@ class ReachCache:
             self.skipped_far += 1
             result = far
         else:
-            result = (self.checker.check(arrangement, task, rng=self.rng, seeds=seeds) if len(seeds)
-                      else self.checker.check(arrangement, task, rng=self.rng))
+            result = self.checker.check(arrangement, task, rng=self.rng, seeds=seeds)
             self.checks += 1
             self.ik_calls += result.ik_calls
         if len(self._results) >= self.max_entries:

@@ -35,7 +35,7 @@ import subprocess
 import sys
 import traceback
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -276,10 +276,10 @@ class _RemoteChecker:
         self.verdicts.setdefault((ReachCache.key(arrangement, task), _angles_key(joint_angles)), deque()).append(job)
 
     def check(self, arrangement: Arrangement, task: Task | Goal, *, rng: np.random.Generator | None = None,
-              urdf: str | None = None) -> ReachResult:
-        """`ReachChecker.check` (seed 0: the cache never passes a generator) by a child."""
-        if rng is not None or urdf is not None:
-            raise ValueError("a pool's checks start from seed 0 and build their own URDF")
+              urdf: str | None = None, seeds: Sequence[np.ndarray] = ()) -> ReachResult:
+        """`ReachChecker.check` (seed 0: the cache never passes a generator, nor seeds) by a child."""
+        if rng is not None or urdf is not None or len(seeds):
+            raise ValueError("a pool's checks start from seed 0, without seed poses, and build their own URDF")
         task = as_task(task)
         key = ReachCache.key(arrangement, task)
         result, verdict = _take(self.checks, key, lambda: self.ask_check(arrangement, task, judge=False))
