@@ -250,8 +250,10 @@ def fit_task(topology: Arrangement, task: Task, *, rng: np.random.Generator, con
         error, ok = errors(x)
         best_error = min(best_error, error)
         if ok:
-            if task.floor and config.floor_margin_m > 0:
-                x, error = _lift(chain, x, residual, jacobian, errors, low, high, ng, config, tol_m)
+            lifted = _lift(chain, x, residual, jacobian, errors, low, high, ng, config, tol_m) \
+                if task.floor and config.floor_margin_m > 0 else None
+            if lifted is not None:
+                x, error = lifted
             best = (float(np.sum(x[ng * nj::2][:nl])), error, x)
             break
     if best is None:
@@ -261,10 +263,11 @@ def fit_task(topology: Arrangement, task: Task, *, rng: np.random.Generator, con
 
 
 def _lift(chain: Chain, x: np.ndarray, residual: Any, jacobian: Any, errors: Any, low: np.ndarray,
-          high: np.ndarray, ng: int, config: FitConfig, tol_m: float) -> tuple[np.ndarray, float]:
-    """A reaching task fit `x` with its moving frames above `config.floor_margin_m` where a second least-squares
+          high: np.ndarray, ng: int, config: FitConfig, tol_m: float) -> tuple[np.ndarray, float] | None:
+    """A reaching task fit `x` with its moving frames above `config.floor_margin_m`, where a second least-squares
     run from `x`, each frame origin's depth below the margin (m, `Chain.heights`) added to the residual, finds
-    poses that still meet every goal and lie less deep; else `x` as it was. Returns (x, largest position error m)."""
+    poses that still meet every goal and lie less deep: (the lifted x, its largest position error m); None when
+    `x` lies above the margin already or nothing better was found."""
     nj = chain.n_joints
     margin = config.floor_margin_m
     width = len(x)
@@ -293,14 +296,12 @@ def _lift(chain: Chain, x: np.ndarray, residual: Any, jacobian: Any, errors: Any
 
     before = float(depths(x)[0].sum())
     if before == 0.0:
-        return x, errors(x)[0]
+        return None
     lifted = levenberg_marquardt(lambda v: np.concatenate([residual(v), depths(v)[0]]), x, low, high,
                                  config.max_evaluations, tol_m * 1e-3,
                                  jacobian=lambda v: np.vstack([jacobian(v), depths(v)[1]]), solve=spd_solve)
     error, ok = errors(lifted)
-    if ok and float(depths(lifted)[0].sum()) < before:
-        return lifted, error
-    return x, errors(x)[0]
+    return (lifted, error) if ok and float(depths(lifted)[0].sum()) < before else None
 
 
 def _fitted(topology: Arrangement, link_index: int | None, links: np.ndarray, error_m: float, evaluations: int,
