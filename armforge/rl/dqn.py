@@ -481,10 +481,7 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
     reach = reach_source(cat, ik_rounds=config.ik_rounds, ik_restarts=config.ik_restarts,
                          tolerance_m=config.tolerance_m)
     try:  # the reach process never outlives the run (an error, a stop)
-        run = _Run(config, cat, reach, rng, seed, weights, out_dir)
-        if resume:
-            run.resume()
-        return run.train(episodes, callback, command, resumed=resume)
+        return _Run(config, cat, reach, rng, seed, weights, out_dir, resume=resume).train(episodes, callback, command)
     finally:
         reach.close()
 
@@ -500,7 +497,7 @@ class _Run:
     """
 
     def __init__(self, config: DQNConfig, cat: Catalog, reach: Any, rng: np.random.Generator, seed: int,
-                 weights: Weights, out_dir: Path) -> None:
+                 weights: Weights, out_dir: Path, *, resume: bool) -> None:
         self.config, self.cat, self.reach, self.rng, self.seed, self.weights = config, cat, reach, rng, seed, weights
         self.envs = [ModularArmEnv(cat, conditioned=True, screened=reach, tolerance_m=config.tolerance_m)
                      for _ in range(config.envs)]
@@ -518,9 +515,11 @@ class _Run:
         self.finished, self.total_steps = 0, 0
         self.pending: list[Episode] = []  # episodes the last vector step ended, not yet recorded
         self.validation: list[dict[str, Any]] | None = None
-        self.metrics: MetricsLog | None = None
+        if resume:
+            self._resume()
+        self.metrics = MetricsLog(self.metrics_path, resume_from_episode=self.finished if resume else None)
 
-    def resume(self) -> None:
+    def _resume(self) -> None:
         """Continue from the run's checkpoint, which this run's settings must have written."""
         state = load_checkpoint(self.checkpoint_path)
         if state.get("algorithm") != ALGORITHM or _saved_config(state) != _config_json(self.config) \
@@ -551,12 +550,10 @@ class _Run:
             "last_loss": learner.last_loss, "rng": numpy_rng_state(self.rng), "stats": self.stats.state(),
             "validation": self.validation, "vector": self.vector.state(),
             "pending": [_saved_episode(e) for e in self.pending]})
-        assert self.metrics is not None
         self.metrics.flush()
 
-    def train(self, episodes: int, callback: Callback | None, command: str | None, *, resumed: bool) -> TrainResult:
+    def train(self, episodes: int, callback: Callback | None, command: str | None) -> TrainResult:
         """Run until `episodes` are recorded (or `callback` returns False), then write the policy."""
-        self.metrics = MetricsLog(self.metrics_path, resume_from_episode=self.finished if resumed else None)
         timer = Timer()
         stopped = False
         updating = Updates(self.learner)
@@ -595,7 +592,6 @@ class _Run:
     def _record(self, episode: Episode, episodes: int, timer: Timer) -> Progress:
         """Store a finished episode, count it, log it (validating the net every `validate_every`)."""
         config, learner, cat = self.config, self.learner, self.cat
-        assert self.metrics is not None
         self._store(episode)
         self.finished += 1
         timer.tick()
