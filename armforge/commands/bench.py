@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from armforge.commands.common import non_negative_int, positive_int
+from armforge.commands.common import add_weight_args, non_negative_int, positive_int
 
 
 def add_parser(sub: Any) -> None:
@@ -40,6 +40,7 @@ def add_parser(sub: Any) -> None:
                                 "under var/peers) beside dqn, hybrid and policy-search (or --designers)")
     designers.add_argument("--per-goal", default=None, metavar="FILE",
                            help="write every designer's outcome on every goal as JSON lines")
+    add_weight_args(designers)
     designers.add_argument("--json", action="store_true", help="end with one JSON line of rows")
     designers.add_argument("--write-docs", action="store_true",
                            help="also write the catalog's subsection of docs/BENCHMARKS.md (run from a checkout)")

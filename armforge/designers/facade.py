@@ -19,7 +19,9 @@ asks the policy per goal (armforge/designers/policy_search.py).
 Policies are artifact files (armforge.rl.artifacts.save_policy). Which class runs one is chosen by its
 metadata["algorithm"] through `POLICY_TYPES`; another learner adds its own with
 `register_policy_type("hybrid", factory)`. A factory takes (artifact, catalog or None) and returns an
-object with `.catalog` and `.greedy(goal, weights) -> Arrangement` (and `q_values` for search).
+object with `.catalog` and `.greedy(goal, weights, excluded=None) -> Arrangement` (and `q_values` for
+search); `excluded` is the greedy mode's sound reach screen (`armforge.reach.bounds.prefix_screen`), which a
+policy type may pass to `armforge.rl.rollout.greedy_rollout` or ignore.
 """
 
 from __future__ import annotations
@@ -39,8 +41,9 @@ from armforge.errors import PolicyError
 from armforge.goal import Goal
 from armforge.objective import DEFAULT_WEIGHTS, Weights
 from armforge.reach import Evaluation, ReachCache, ReachChecker, evaluate
+from armforge.reach.bounds import prefix_screen
 from armforge.rl.artifacts import PolicyArtifact, load_policy
-from armforge.rl.rollout import QPolicy
+from armforge.rl.rollout import QPolicy, Screen
 from armforge.task import Task
 
 
@@ -49,7 +52,8 @@ class Designer(Protocol):
 
     catalog: Catalog
 
-    def greedy(self, goal: Sequence[float], weights: Weights | None = None) -> Arrangement: ...
+    def greedy(self, goal: Sequence[float], weights: Weights | None = None,
+               excluded: Screen | None = None) -> Arrangement: ...
 
 
 PolicyFactory = Callable[[PolicyArtifact, Catalog | None], Designer]
@@ -135,13 +139,17 @@ def load_designer(path: Path, catalog: Catalog | None = None) -> tuple[Designer,
 
 
 def greedy_design(designer: Designer, task: Task, weights: Weights, *, cache: ReachCache,
-                  name: str = "the policy") -> Evaluation:
+                  name: str = "the policy", screened: bool = True) -> Evaluation:
     """The policy's greedy rollout for each goal's position, each verified on the whole task; the best
-    by `Evaluation.preference` (the first rollout on ties). One goal: its one rollout, verified."""
+    by `Evaluation.preference` (the first rollout on ties). One goal: its one rollout, verified.
+
+    `screened`: the rollouts skip modules after which the sound reach bound (`prefix_screen`) proves that
+    no arm reaches every goal's position: no IK, no search, the policy's own order otherwise."""
     best: Evaluation | None = None
     seen: set[tuple[Any, ...]] = set()
+    excluded = greedy_screen(designer, task) if screened else None
     for goal in task.goals:
-        arrangement = designer.greedy(list(goal.position_m), weights)
+        arrangement = designer.greedy(list(goal.position_m), weights, excluded)
         if not arrangement.slots:
             raise PolicyError(f"policy {name!r} proposed no module at all for goal {goal.to_json()}")
         if arrangement.slots in seen:
@@ -152,6 +160,11 @@ def greedy_design(designer: Designer, task: Task, weights: Weights, *, cache: Re
             best = evaluation
     assert best is not None  # a task has at least one goal
     return best
+
+
+def greedy_screen(designer: Designer, task: Task) -> Screen:
+    """The greedy mode's screen for `task`: `prefix_screen` over at most the designer's number of modules."""
+    return prefix_screen(task, getattr(designer, "max_modules", designer.catalog.max_modules))
 
 
 def bind_designer(designer: Designer, task: Task, weights: Weights) -> Designer:

@@ -44,7 +44,7 @@ from armforge.designers.baselines import DEFAULT_BUDGET, genetic_algorithm, rand
 from armforge.designers.exact_search import ExactConfig, exact_search
 from armforge.errors import ArmforgeError, ConfigError
 from armforge.experiments.bootstrap import BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, bootstrap_ci
-from armforge.experiments.peers import PEERS
+from armforge.experiments.peers import PEERS, SAME_BUDGET
 from armforge.experiments.streams import DEFAULT_STREAM, stream
 from armforge.experiments.verify import task_verified
 from armforge.goal import Goal
@@ -210,6 +210,11 @@ def build_designers(catalog: Catalog, weights: Weights, budget: int, names: Sequ
             from armforge.experiments.peers import load_or_train
 
             fns[name] = _peer_fn(load_or_train(name, catalog, progress=progress), weights)
+        elif name == SAME_BUDGET:  # our DQN at the peers' budget, trained on first use and cached beside them
+            from armforge.designers.facade import load_designer
+            from armforge.experiments.peers import ours_same_budget
+
+            fns[name] = _greedy_fn(load_designer(ours_same_budget(catalog, progress=progress), catalog)[0], weights)
         elif name in ("dqn", "hybrid", "policy-search"):
             # policy-search is the shipped default designer: the DQN guiding the search (DEFAULT_DESIGNERS)
             kinds = [name] if name != "policy-search" else ["dqn", "hybrid"]
@@ -246,14 +251,15 @@ def _baseline_fn(fn: Callable[..., Any], catalog: Catalog, weights: Weights, bud
 
 
 def _greedy_fn(designer: Any, weights: Weights) -> DesignFn:
-    from armforge.designers.facade import bind_designer, greedy_design
+    from armforge.designers.facade import bind_designer, greedy_design, greedy_screen
 
     def run(goal: Task | Goal, cache: ReachCache, rng: np.random.Generator) -> tuple[Evaluation, int]:
         before = cache.ik_calls
         # A policy conditioned on the weights and the task is bound to them, as armforge.designers.facade does.
-        bound = bind_designer(designer, cache.task(goal), weights)
-        if isinstance(goal, Goal):  # one goal: its rollout, verified (as it always was)
-            arrangement = bound.greedy(list(goal.position_m), weights)
+        task = cache.task(goal)
+        bound = bind_designer(designer, task, weights)
+        if isinstance(goal, Goal):  # one goal: its rollout (screened as greedy_design's), verified
+            arrangement = bound.greedy(list(goal.position_m), weights, greedy_screen(bound, task))
             if not arrangement.is_complete:
                 raise ConfigError("the policy's greedy arm is unfinished")
             return evaluate(arrangement, goal, weights, cache=cache), cache.ik_calls - before
@@ -302,10 +308,10 @@ def parse_designers(text: str | None) -> list[str]:
     if text is None:
         return list(DESIGNERS)
     names = [n.strip() for n in text.split(",") if n.strip()]
-    unknown = [n for n in names if n not in DESIGNERS + PEERS]
+    unknown = [n for n in names if n not in DESIGNERS + PEERS + (SAME_BUDGET,)]
     if unknown or not names:
         raise ConfigError(f"unknown designer(s) {', '.join(unknown) or '(none given)'} "
-                          f"(known: {', '.join(DESIGNERS + PEERS)})")
+                          f"(known: {', '.join(DESIGNERS + PEERS + (SAME_BUDGET,))})")
     return list(dict.fromkeys(names))
 
 
@@ -328,7 +334,7 @@ def run_benchmark(catalog: str | Catalog, *, goals: int, seed: int, budget: int 
     names = list(designers) if designers is not None else list(DESIGNERS)
     parse_designers(",".join(names))
     weights = weights or DEFAULT_WEIGHTS
-    if suite is not None and set(names) & set(PEERS):
+    if suite is not None and set(names) & {*PEERS, SAME_BUDGET}:
         raise ConfigError("--peers: the peers design for one goal, not for a task suite (leave out --suite)")
     proofs: list[bool] = []
     exact_config = ExactConfig(max_checks=SUITE_EXACT_CHECKS) if suite is not None else None
@@ -511,7 +517,7 @@ def write_section(path: Path, subsection: str, catalog: str, *, section: str = S
     path.write_text(text[:body_start] + body + ("\n" + rest if rest else ""), encoding="utf-8")
 
 
-PEER_BASELINE = ("dqn", "hybrid", "policy-search")
+PEER_BASELINE = ("dqn", SAME_BUDGET, "hybrid", "policy-search")
 """Our designers that `--peers` measures beside the peers when --designers is not given."""
 
 
@@ -543,13 +549,19 @@ def run_from_cli(args: argparse.Namespace) -> int:
     write_docs = bool(args.write_docs)
     if write_docs and not BENCHMARKS_MD.is_file():
         raise ConfigError(f"--write-docs: no {BENCHMARKS_MD} in the current directory (run it from a checkout)")
+    weights = Weights(getattr(args, "w_joints", DEFAULT_WEIGHTS.joints), getattr(args, "w_mass", DEFAULT_WEIGHTS.mass))
+    if write_docs and weights != DEFAULT_WEIGHTS:
+        raise ConfigError("--write-docs writes the figures at the default weights: leave out --w-joints and --w-mass")
     suite = getattr(args, "suite", None)
     catalog = args.catalog or ("hebi-x" if suite is not None or with_peers else "paper-mini")
     run = run_benchmark(catalog, goals=int(args.goals), seed=int(args.seed), budget=budget,
-                        stream_name=args.stream, designers=names, progress=progress, suite=suite)
+                        stream_name=args.stream, designers=names, progress=progress, suite=suite, weights=weights)
     command = (f"armforge bench designers {f'--suite {run.suite} ' if run.suite else ''}--catalog {catalog} "
                f"--stream {run.stream} --goals {args.goals} --seed {args.seed} --budget {budget}"
-               + (f" --designers {args.designers}" if args.designers else "") + (" --peers" if with_peers else ""))
+               + (f" --designers {args.designers}" if args.designers else "") + (" --peers" if with_peers else "")
+               + (f" --w-joints {weights.joints:g} --w-mass {weights.mass:g}" if weights != DEFAULT_WEIGHTS else ""))
+    if weights != DEFAULT_WEIGHTS:
+        print(f"weights: w_J = {weights.joints:g} per joint, w_M = {weights.mass:g} per kg")
     print(table(run.rows, tasks=run.suite is not None))
     for line in ratios(run.rows):
         print(line)

@@ -1,20 +1,24 @@
 """Learned peers: Stable-Baselines3's DQN and sb3-contrib's MaskablePPO on our environment and budget.
 
 The peers answer "does our learned designer beat off-the-shelf RL at the same budget?" (issue 14,
-target 3). Each trains on exactly what the shipped `hebi-x-dqn` trained on (armforge/policies/README.md):
-ModularArm-v0 in its plain mode (flat observation: one-hot arrangement + goal in m; rewards eq. 8-9, so
-an episode's return is F at the default weights), the same reach check during training (IK rounds 6,
-restarts 6, goals beyond the arm's length refused without IK), goals from the training stream (the
-env's `reset(seed=0)`, which SB3 performs through `model.set_random_seed(0)`, then one uniform goal per
-`reset()`), and the same budget: 3,500 episodes, counted as episodes, not steps (`EpisodeBudget` stops
-training when the 3,500th episode ends; the step budget handed to SB3 is only an upper bound).
+target 3). Each trains on ModularArm-v0 in its plain mode, what our DQN trained on before it was
+conditioned (flat observation: one-hot arrangement + goal in m; rewards eq. 8-9, so an episode's return
+is F at the default weights: an easier problem than ours, which also samples the weights and a mix of
+tasks), with our reach check during training (IK rounds 6, restarts 6, goals beyond the arm's length
+refused without IK), goals from the training stream (the env's `reset(seed=0)`, which SB3 performs
+through `model.set_random_seed(0)`, then one uniform goal per `reset()`), and the budget of our row
+`dqn-same-budget` (`ours_same_budget`: `armforge train dqn` with seed 0): 3,500 episodes, counted as
+episodes, not steps (`EpisodeBudget` stops training when the 3,500th episode ends; the step budget
+handed to SB3 is only an upper bound).
 
 Invalid actions: MaskablePPO samples and trains under the env's action masks (`action_masks()`).
 SB3's DQN cannot mask, so during training it meets the env's own rule: a forbidden module ends the
 episode as a failed design with reward -1 (`info["invalid_action"]`; the count is in the training
 summary). Both peers design with their deterministic greedy rollout UNDER the mask (the highest
 Q-value, or the most probable action, among the valid modules), so every arm they propose is one the
-connection rules allow, and it is then judged by `evaluate()`, the reach check of every designer.
+connection rules allow, and it is then judged by `evaluate()`, the reach check of every designer. Like
+our greedy designers, they skip modules after which the sound reach bound proves the goal out of reach
+(`armforge.reach.bounds.prefix_screen`; the plain mask when it would exclude every valid module).
 
 Hyperparameters (the frozen configs below) follow ours where they mean the same thing (128x128 ReLU
 networks, Adam 1e-3, batch 128, replay 100k, gradient step every 2 env steps, target copy every 200
@@ -49,7 +53,9 @@ from armforge.experiments.bootstrap import BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, 
 from armforge.goal import Goal
 from armforge.objective import DEFAULT_WEIGHTS, Weights
 from armforge.reach import DEFAULT_TOLERANCE_M, Evaluation, IKSettings, ReachCache, ReachChecker, evaluate
+from armforge.reach.bounds import prefix_screen
 from armforge.rl.envs.modular import ModularArmEnv, encode, valid_actions
+from armforge.rl.rollout import Screen
 from armforge.task import Task
 
 if TYPE_CHECKING:
@@ -59,7 +65,10 @@ SB3_DQN, MASKABLE_PPO = "sb3-dqn", "maskable-ppo"
 PEERS = (SB3_DQN, MASKABLE_PPO)
 """The peer designers' names, as `armforge bench designers --peers` reports them."""
 PEER_EPISODES = 3500
-"""The shipped hebi-x-dqn's training budget (armforge/policies/README.md), in episodes."""
+"""The peers' training budget in episodes: the paper's DQN run length (the shipped hebi-x-dqn trained 6,000)."""
+SAME_BUDGET = "dqn-same-budget"
+"""Our DQN trained by `armforge train dqn` (its defaults) for the peers' budget and seed (`ours_same_budget`):
+the row target 3 is judged on."""
 PEER_SEED = 0
 """The shipped policies' training seed."""
 PEER_CACHE = Path("var") / "peers"
@@ -290,8 +299,10 @@ class Peer:
         action, _ = self.model.predict(observation, action_masks=mask, deterministic=True)
         return int(action)
 
-    def greedy(self, goal_m: Sequence[float]) -> Arrangement:
-        """The arm the peer builds for `goal_m` (m): one valid module per step until an end-effector."""
+    def greedy(self, goal_m: Sequence[float], excluded: Screen | None = None) -> Arrangement:
+        """The arm the peer builds for `goal_m` (m): one valid module per step until an end-effector.
+        `excluded`: the screen our greedy designers use (`armforge.rl.rollout.greedy_rollout`): modules
+        after which it proves the goal out of reach leave the mask, unless that leaves none."""
         from armforge.rl.sac import single_thread
 
         goal = np.asarray(goal_m, dtype=np.float32)
@@ -302,6 +313,11 @@ class Peer:
                 mask = valid_actions(self.catalog, indices, self.max_modules)
                 if not mask.any():
                     break
+                if excluded is not None:
+                    kept = mask.copy()
+                    for k in np.flatnonzero(mask):
+                        kept[k] = not excluded(Arrangement(self.catalog, tuple(Slot(i) for i in (*indices, k))))
+                    mask = kept if kept.any() else mask
                 index = self.action(np.concatenate([encode(indices, n, self.max_modules), goal]), mask)
                 if not mask[index]:
                     raise ConfigError(f"{self.name} chose a forbidden module under the mask")
@@ -315,7 +331,7 @@ class Peer:
         position = goal.position_m if isinstance(goal, Goal) else goal.goals[0].position_m
         if isinstance(goal, Task) and len(goal.goals) != 1:
             raise ConfigError(f"{self.name} designs for one goal (the task has {len(goal.goals)})")
-        arrangement = self.greedy(position)
+        arrangement = self.greedy(position, prefix_screen(cache.task(goal), self.max_modules))
         if not arrangement.is_complete:
             raise ConfigError(f"{self.name}'s greedy arm is unfinished")
         return evaluate(arrangement, goal, weights, cache=cache)
@@ -349,9 +365,7 @@ def load_or_train(name: str, catalog: str | Catalog = "hebi-x", *, episodes: int
 # --------------------------------------------------------------------------------------------- report
 SUBSECTION = "Learned designers against peers"
 """The heading (### ...) of the peers' subsection under docs/BENCHMARKS.md's "## Designers"."""
-OURS = ("dqn", "hybrid", "policy-search")
-SAME_BUDGET = "dqn"
-"""Our designer trained on the same env with the same budget as the peers (target 3 is judged on it)."""
+OURS = ("dqn", SAME_BUDGET, "hybrid", "policy-search")
 
 
 def paired(run: BenchmarkRun, a: str, b: str) -> dict[str, Any]:
@@ -403,16 +417,20 @@ def _resolved(low: float, high: float) -> str:
 
 def _ours_training(catalog: str, kind: str) -> str:
     from armforge.designers import shipped_policy_path
-    from armforge.rl.artifacts import load_policy
+    from armforge.errors import ArmforgeError
+    from armforge.rl.artifacts import POLICY_NAME, load_policy
 
+    same = kind == SAME_BUDGET
+    path = same_budget_dir(load_catalog(catalog)) / POLICY_NAME if same else shipped_policy_path(f"{catalog}-{kind}")
     try:
-        metrics = load_policy(shipped_policy_path(f"{catalog}-{kind}")).metadata
-    except (OSError, ValueError):
+        metrics = load_policy(path).metadata
+    except (OSError, ValueError, ArmforgeError):
         return f"| {kind} | ours | n/a | | | | | |"
     m = metrics.get("metrics", {})
     episodes, rate = metrics.get("episodes"), m.get("episodes_per_s")
     seconds = f"{episodes / rate:.0f} (trainer's rate {rate:.1f} episodes/s)" if episodes and rate else "n/a"
-    return (f"| {kind} (shipped `{catalog}-{kind}`) | ours, {metrics.get('algorithm')} | {episodes} | | {seconds} | | "
+    where = "cached under var/peers" if same else f"shipped `{catalog}-{kind}`"
+    return (f"| {kind} ({where}) | ours, {metrics.get('algorithm')} | {episodes} | | {seconds} | | "
             f"| {m.get('success_rate_last_100', float('nan')):.0%} |")
 
 
@@ -427,17 +445,21 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
              f"({time.strftime('%Y-%m-%d')}). The peers (armforge/experiments/peers.py) trained on ModularArm-v0 "
              f"as the shipped DQN did: same reach check, default weights, training-stream goals (seed "
              f"{PEER_SEED}), {PEER_EPISODES:,} episodes counted as episodes; they design by their greedy rollout "
-             "under the action mask, one reach check per goal. Of ours, `dqn` is the like-for-like row (the shipped "
-             f"DQN's greedy rollout: the same env, {PEER_EPISODES:,} episodes, seed {PEER_SEED}, plus hindsight "
-             "relabelling and 500 uniform episodes); `hybrid` trained 6,000 episodes on HybridArm-v0 (continuous "
-             "links); `policy-search`, the default designer, is a verified search guided by the DQN (several reach "
-             "checks per goal). Success and mean F carry percentile-bootstrap 95 % intervals over the goals "
+             "under the action mask, one reach check per goal. Of ours, `dqn-same-budget` is the like-for-like row "
+             f"(`armforge train dqn` with its defaults for the same {PEER_EPISODES:,} episodes and seed {PEER_SEED}, "
+             "on ModularArm-v0 conditioned on sampled weights and a mix of tasks, plus hindsight relabelling and "
+             "500 uniform episodes; cached beside the peers); `dqn` is the shipped DQN (6,000 episodes of the same "
+             "trainer); `hybrid` trained 6,000 episodes on HybridArm-v0 (continuous links); `policy-search`, the "
+             "default designer, is a verified search guided by the shipped DQN (several reach checks per goal). "
+             "The learned rows (ours and the peers) design by one greedy rollout whose modules skip those after "
+             "which the sound reach bound proves the goal out of reach (`armforge.reach.bounds.prefix_screen`). "
+             "Success and mean F carry percentile-bootstrap 95 % intervals over the goals "
              f"({BOOTSTRAP_RESAMPLES:,} resamples, seed {BOOTSTRAP_SEED}); `--per-goal FILE` writes every goal's "
              "outcome.", "", rows_table, "",
              "| learned designer | algorithm | training episodes | steps | training wall s | CPU s "
              "| load average (start, end) | training success, last 100 episodes |",
              "|---|---|---|---|---|---|---|---|"]
-    for kind in ("dqn", "hybrid"):
+    for kind in ("dqn", SAME_BUDGET, "hybrid"):
         if kind in run.outcomes:
             lines.append(_ours_training(run.catalog, kind))
     peer_rows = [r for r in run.rows if r.designer in PEERS]
@@ -467,6 +489,30 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
 
 def _percent(value: Any) -> str:
     return "n/a" if value is None else f"{value:.0%}"
+
+
+def same_budget_dir(catalog: Catalog, episodes: int = PEER_EPISODES, seed: int = PEER_SEED,
+                    cache_dir: Path = PEER_CACHE) -> Path:
+    """The run directory `ours_same_budget` trains into (its policy.pt, metrics and checkpoint)."""
+    return cache_dir / f"{catalog.name}-dqn-{catalog.sha256[:12]}-{episodes}ep-seed{seed}"
+
+
+def ours_same_budget(catalog: str | Catalog = "hebi-x", *, episodes: int = PEER_EPISODES, seed: int = PEER_SEED,
+                     cache_dir: Path = PEER_CACHE, progress: Callable[[str], None] | None = None) -> Path:
+    """The policy file of our DQN at the peers' budget: `armforge train dqn --catalog NAME --episodes 3500
+    --seed 0` (default weights and hyperparameters), trained on first use and cached beside the peers
+    (delete the directory to retrain it with newer code)."""
+    from armforge.rl.artifacts import POLICY_NAME
+    from armforge.rl.dqn import train_dqn
+
+    cat = load_catalog(catalog) if isinstance(catalog, str) else catalog
+    out = same_budget_dir(cat, episodes, seed, cache_dir)
+    if not (out / POLICY_NAME).is_file():
+        if progress is not None:
+            progress(f"{SAME_BUDGET}: training our DQN for {episodes} episodes (seed {seed}) into {out}")
+        train_dqn(catalog=cat.name, episodes=episodes, seed=seed, weights=DEFAULT_WEIGHTS, hyperparameters=None,
+                  out_dir=out, command=f"armforge train dqn --catalog {cat.name} --episodes {episodes} --seed {seed}")
+    return out / POLICY_NAME
 
 
 def cached_summary(name: str, catalog: str | Catalog, *, episodes: int = PEER_EPISODES, seed: int = PEER_SEED,

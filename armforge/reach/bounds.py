@@ -27,14 +27,16 @@ Goals here are already-validated (3,) arrays in m (`armforge.goal.Goal.array`).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from armforge.arrangement import Arrangement
+from armforge.catalog import LINK_OFFSET_M, Catalog
 from armforge.goal import Goal
-from armforge.kinematics import end_effector_position, frames, max_reach_m
+from armforge.kinematics import end_effector_position, frames, max_reach_m, output_origin
 from armforge.reach.checker import DEFAULT_TOLERANCE_M, ReachResult
+from armforge.task import Task
 
 EPS_M = 1e-9
 """Slack on every bound comparison so that rounding can only keep an arrangement, never drop one."""
@@ -91,19 +93,51 @@ def excluded_by_chain(points: Sequence[np.ndarray], first_joint: np.ndarray, goa
 
 
 def reach_excluded(arrangement: Arrangement, goal: np.ndarray,
-                   tolerance_m: float = DEFAULT_TOLERANCE_M) -> bool:
+                   tolerance_m: float = DEFAULT_TOLERANCE_M, free_reach_m: float = 0.0) -> bool:
     """True when `arrangement` provably cannot reach `goal` (3,) m within `tolerance_m`, for any joint angles.
 
     Sound (never True for a reachable goal) and exact for one-joint arms; see the module docstring.
+    `free_reach_m` > 0 makes it a bound on a prefix: True when no completion whose further modules add at
+    most that much length can reach (`slot_reach_m` per free slot).
     """
     target = np.asarray(goal, dtype=float)
     world = frames(arrangement)
     joints = [world[i + 1] for i, m in enumerate(arrangement.modules) if m.is_actuator]
     tool = world[-1][:3, 3]
     if not joints:
-        return float(np.linalg.norm(tool - target)) >= tolerance_m + EPS_M
+        return free_reach_m <= 0.0 and float(np.linalg.norm(tool - target)) >= tolerance_m + EPS_M
     points = [j[:3, 3] for j in joints[1:]] + [tool]
-    return excluded_by_chain(points, joints[0], target, tolerance_m)
+    return excluded_by_chain(points, joints[0], target, tolerance_m, free_reach_m)
+
+
+def slot_reach_m(catalog: Catalog) -> float:
+    """The most length one module of `catalog` can add to an arm: its output's distance from its input
+    (a continuous link at its longest extension, plus its two offsets), in m."""
+    longest = 0.0
+    for module in catalog.modules:
+        if module.variables and module.extension_range_m is not None:
+            longest = max(longest, module.extension_range_m[1] + 2.0 * LINK_OFFSET_M)
+        else:
+            longest = max(longest, float(np.linalg.norm(output_origin(module)[0])))
+    return longest
+
+
+def prefix_screen(task: Task, max_modules: int, tolerance_m: float | None = None
+                  ) -> Callable[[Arrangement], bool]:
+    """A test of arrangements, complete or not, for `task`: True when the bound above proves that no
+    arm starting with it (at most `max_modules` modules) reaches one of the task's goal positions."""
+    goals = [g.array for g in task.goals]
+    tolerance = task.tolerance_m if tolerance_m is None else tolerance_m
+    per_slot: dict[int, float] = {}
+
+    def excluded(arrangement: Arrangement) -> bool:
+        key = id(arrangement.catalog)
+        if key not in per_slot:
+            per_slot[key] = slot_reach_m(arrangement.catalog)
+        free = 0.0 if arrangement.is_complete else max(0, max_modules - len(arrangement.slots)) * per_slot[key]
+        return any(reach_excluded(arrangement, g, tolerance, free) for g in goals)
+
+    return excluded
 
 
 def axis_tolerance_rad(goal: Goal) -> float | None:

@@ -58,7 +58,7 @@ from armforge.rl.envs.conditioning import TaskReachSource
 from armforge.rl.envs.modular import VALIDATION_GOALS_M, ModularArmEnv, encode, valid_actions
 from armforge.rl.networks import ConditionedQNet, FlatAdam
 from armforge.rl.reach_process import reach_source
-from armforge.rl.rollout import greedy_rollout
+from armforge.rl.rollout import Screen, greedy_rollout
 from armforge.rl.tasks import (
     GOAL_FEATURES,
     TASK_FEATURES,
@@ -194,9 +194,11 @@ class BoundDQNPolicy:
         masks = np.stack([valid_actions(self.catalog, r, self.max_modules) for r in rows])
         return np.where(masks, self._forward(codes), -np.inf)
 
-    def greedy(self, goal: Sequence[float] | None = None, weights: Weights | None = None) -> Arrangement:
-        """The greedy rollout (`armforge.rl.rollout`) for the bound task and weights (arguments ignored)."""
-        return greedy_rollout(self, [])
+    def greedy(self, goal: Sequence[float] | None = None, weights: Weights | None = None,
+               excluded: Screen | None = None) -> Arrangement:
+        """The greedy rollout (`armforge.rl.rollout`, `excluded` its screen) for the bound task and weights
+        (arguments ignored)."""
+        return greedy_rollout(self, [], excluded)
 
 
 class DQNPolicy:
@@ -241,9 +243,11 @@ class DQNPolicy:
         """Q-values for the one-goal task at `goal` (m) under the default weights."""
         return self.conditioned_on(Task.single(Goal.parse(list(goal))), DEFAULT_WEIGHTS).q_values(arrangement)
 
-    def greedy(self, goal: Sequence[float], weights: Weights | None = None) -> Arrangement:
+    def greedy(self, goal: Sequence[float], weights: Weights | None = None,
+               excluded: Screen | None = None) -> Arrangement:
         """The greedy arrangement for the one-goal task at `goal` (m) under `weights` (default: the defaults)."""
-        return self.conditioned_on(Task.single(Goal.parse(list(goal))), weights or DEFAULT_WEIGHTS).greedy()
+        return self.conditioned_on(Task.single(Goal.parse(list(goal))), weights or DEFAULT_WEIGHTS).greedy(
+            excluded=excluded)
 
 
 class LegacyDQNPolicy:
@@ -293,10 +297,11 @@ class LegacyDQNPolicy:
         masks = np.stack([valid_actions(self.catalog, r, self.max_modules) for r in rows])
         return np.where(masks, self._forward(obs), -np.inf)
 
-    def greedy(self, goal: Sequence[float], weights: Weights | None = None) -> Arrangement:
+    def greedy(self, goal: Sequence[float], weights: Weights | None = None,
+               excluded: Screen | None = None) -> Arrangement:
         """The greedy arrangement for a goal position; `weights` is ignored (trained for `self.weights`)."""
         del weights
-        return greedy_rollout(self, goal)
+        return greedy_rollout(self, goal, excluded)
 
 
 # --- learning -----------------------------------------------------------------------------------------

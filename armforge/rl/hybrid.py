@@ -51,7 +51,7 @@ from armforge.rl.envs.hybrid import SLOT_VARIABLES, HybridArmEnv, clip_link_valu
 from armforge.rl.envs.link_design import continuous_link
 from armforge.rl.envs.modular import VALIDATION_GOALS_M, encode
 from armforge.rl.replay import ReplayBuffer, Step, hindsight_goal
-from armforge.rl.rollout import greedy_rollout
+from armforge.rl.rollout import Screen, greedy_rollout
 from armforge.rl.sac import (
     Actor,
     Inputs,
@@ -182,7 +182,8 @@ class HybridPolicy:
         values = clip_link_values(self.catalog, to_bounds(u, self.low, self.high))
         return np.where(mask, q, -np.inf), values
 
-    def greedy(self, goal: Sequence[float], weights: Weights | None = None) -> Arrangement:
+    def greedy(self, goal: Sequence[float], weights: Weights | None = None,
+               excluded: Screen | None = None) -> Arrangement:
         """The arrangement built by always taking the best valid module, links shaped by the actor
         (`armforge.rl.rollout`).
 
@@ -190,7 +191,7 @@ class HybridPolicy:
         """
         del weights
         with single_thread():
-            return greedy_rollout(self, goal)
+            return greedy_rollout(self, goal, excluded)
 
 
 def _state_vector(catalog: Catalog, arrangement: Arrangement, max_modules: int) -> np.ndarray:

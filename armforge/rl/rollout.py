@@ -8,13 +8,16 @@ takes only an end-effector, so the rollout ends finished whenever the policy has
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from armforge.arrangement import Arrangement, Slot
 from armforge.catalog import Catalog
+
+Screen = Callable[[Arrangement], bool]
+"""A sound test that an arrangement (complete or a prefix) can no longer reach its task."""
 
 QValues = np.ndarray | tuple[np.ndarray, tuple[float, ...]]
 """Q-values (n_modules,) with -inf on invalid modules, or (those, the continuous link's values
@@ -40,17 +43,33 @@ def q_and_link(policy: QPolicy, arrangement: Arrangement,
     return np.asarray(out, dtype=float), ()
 
 
-def greedy_rollout(policy: QPolicy, goal: Sequence[float]) -> Arrangement:
+def greedy_rollout(policy: QPolicy, goal: Sequence[float],
+                   excluded: Screen | None = None) -> Arrangement:
     """The arrangement built by always taking the highest Q-value; it stops at an end-effector, or
-    unfinished when no module is valid. A continuous module takes the values the policy proposes."""
+    unfinished when no module is valid. A continuous module takes the values the policy proposes.
+
+    `excluded` (e.g. `armforge.reach.bounds.prefix_screen`): a sound test that an arrangement can no
+    longer reach the task. The rollout then takes the best module whose arrangement it does not exclude
+    (the best one when it excludes every valid module), so the greedy designer never finishes an arm the
+    bound proves short. Without it (or when it excludes nothing) the rollout is the plain argmax.
+    """
     arrangement = Arrangement(policy.catalog, ())
     for _ in range(policy.max_modules):
         q, link = q_and_link(policy, arrangement, goal)
         if not np.any(np.isfinite(q)):
             break
-        k = int(np.argmax(q))
-        module = policy.catalog.modules[k]
-        arrangement = Arrangement(policy.catalog, (*arrangement.slots, Slot(k, link if module.variables else ())))
-        if module.is_end_effector:
+        order = [int(k) for k in np.argsort(-q, kind="stable") if np.isfinite(q[k])]
+        chosen = None
+        for k in order if excluded is not None else order[:1]:
+            module = policy.catalog.modules[k]
+            candidate = Arrangement(policy.catalog, (*arrangement.slots, Slot(k, link if module.variables else ())))
+            if chosen is None:
+                chosen = candidate  # the argmax, kept when the bound excludes every valid module
+            if excluded is None or not excluded(candidate):
+                chosen = candidate
+                break
+        assert chosen is not None
+        arrangement = chosen
+        if arrangement.modules[-1].is_end_effector:
             break
     return arrangement

@@ -139,7 +139,7 @@ def test_registry_dispatches_on_algorithm(policy_path: Path, monkeypatch: pytest
     class Toy:
         catalog = load_catalog("paper-mini")
 
-        def greedy(self, goal, weights=None):  # noqa: ANN001, ANN202 - protocol shape
+        def greedy(self, goal, weights=None, excluded=None):  # noqa: ANN001, ANN202 - protocol shape
             from armforge.arrangement import Arrangement
 
             return Arrangement.from_names(self.catalog, ["X8-9", "X5-link-0.325", "gripper"])

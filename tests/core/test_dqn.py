@@ -233,6 +233,7 @@ def test_set_encoder_does_not_depend_on_goal_order() -> None:
 def test_conditioned_policy_reads_the_weights_and_the_facade_binds_it(tmp_path: Path) -> None:
     from armforge.designers import PolicySpec
     from armforge.designers.facade import design
+    from armforge.reach.bounds import prefix_screen
     from armforge.rl.dqn import BoundDQNPolicy
     from armforge.rl.tasks import reward_scale
     from armforge.task import Task
@@ -252,7 +253,8 @@ def test_conditioned_policy_reads_the_weights_and_the_facade_binds_it(tmp_path: 
     assert not np.allclose(policy.conditioned_on(task, cheap).q_values([]), bound.q_values([]))
     for weights in (cheap, heavy):
         made = design(GOAL, weights, policy=PolicySpec(result.policy_path, "greedy"))
-        expected = policy.conditioned_on(task, weights).greedy()
+        # the greedy mode's rollout skips modules the sound reach bound excludes (prefix_screen)
+        expected = policy.conditioned_on(task, weights).greedy(excluded=prefix_screen(task, policy.max_modules))
         assert made.evaluation.arrangement.slots == expected.slots
         assert made.to_json()["policy"]["mode"] == "greedy"
 
@@ -281,6 +283,7 @@ def test_artifacts_from_before_conditioning_load_and_design_as_before() -> None:
 def test_design_greedy_flag_rolls_out_whatever_mode_is_named(tmp_path: Path,
                                                             capsys: pytest.CaptureFixture[str]) -> None:
     from armforge.commands.cli import main
+    from armforge.reach.bounds import prefix_screen
     from armforge.task import Task
 
     result = _train(tmp_path, 12, seed=2)
@@ -289,9 +292,31 @@ def test_design_greedy_flag_rolls_out_whatever_mode_is_named(tmp_path: Path,
     assert main(["design", "--goal", *goal, "--policy", f"{result.policy_path}+search", "--greedy", *weights]) == 0
     line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert line["policy"]["mode"] == "greedy"
+    task = Task.single(Goal(GOAL))
     expected = DQNPolicy.from_artifact(load_policy(result.policy_path)).conditioned_on(
-        Task.single(Goal(GOAL)), Weights(0.2, 0.05)).greedy()
+        task, Weights(0.2, 0.05)).greedy(excluded=prefix_screen(task, 10))
     assert [m["name"] for m in line["arrangement"]["modules"]] == list(expected.names)
     assert main(["design", "--goal", *goal, "--greedy", "--catalog", "paper-mini"]) == 0  # the default designer's
     line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert line["policy"]["name"] == "paper-mini-dqn" and line["policy"]["mode"] == "greedy"
+
+
+def test_screened_greedy_never_finishes_an_arm_the_bound_proves_short() -> None:
+    """On a validation goal where the shipped policy's plain greedy arm is provably short, the screened
+    rollout (greedy mode's) builds one the bound keeps; a screen that excludes nothing changes nothing."""
+    from armforge.designers import shipped_policy_path
+    from armforge.experiments.streams import stream
+    from armforge.reach import reach_excluded
+    from armforge.reach.bounds import prefix_screen
+    from armforge.task import Task
+
+    catalog = load_catalog("hebi-x")
+    policy = DQNPolicy.from_artifact(load_policy(shipped_policy_path("hebi-x-dqn")), catalog)
+    goal = stream("validation").goals(55)[54]
+    task = Task.single(Goal.parse(goal))
+    bound = policy.conditioned_on(task, Weights())
+    plain = bound.greedy()
+    assert reach_excluded(plain, goal), plain.names  # the shipped policy's short arm (0.274 m away)
+    assert bound.greedy(excluded=lambda a: False).slots == plain.slots
+    screened = bound.greedy(excluded=prefix_screen(task, policy.max_modules))
+    assert screened.is_complete and not reach_excluded(screened, goal), screened.names

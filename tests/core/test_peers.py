@@ -16,6 +16,7 @@ from armforge.experiments.bootstrap import bootstrap_ci, paired_difference_ci
 from armforge.experiments.harness import BenchmarkRun, Outcome, parse_designers, run_benchmark, summarize, table
 from armforge.experiments.peers import (
     PEERS,
+    SAME_BUDGET,
     SB3_DQN,
     SUBSECTION,
     MaskablePPOConfig,
@@ -28,12 +29,14 @@ from armforge.experiments.peers import (
     load_or_train,
     make_model,
     report,
+    same_budget_dir,
     train_peer,
     training_env,
 )
 from armforge.goal import Goal
 from armforge.objective import DEFAULT_WEIGHTS
 from armforge.reach import ReachCache, ReachChecker
+from armforge.rl.dqn import train_dqn
 from armforge.rl.envs.modular import discrete_mask
 
 GOALS = ([0.3, 0.2, 0.2], [0.1, -0.35, 0.3], [-0.25, 0.25, 0.1])
@@ -140,17 +143,19 @@ def test_the_report_says_whether_ours_beats_the_peers(tmp_path: Path, monkeypatc
     n = 60
     ours = [(True, 0.6 + 0.001 * g, f"arm{g}") for g in range(n)]
     peer = [(g % 3 != 0, 0.5 if g % 3 else -0.2, "one-arm") for g in range(n)]
-    won = run_of({"dqn": ours, "sb3-dqn": peer, "maskable-ppo": peer})
+    won = run_of({SAME_BUDGET: ours, "sb3-dqn": peer, "maskable-ppo": peer})
     text = report(won, "armforge bench designers --peers", table(won.rows))
     assert text.startswith(f"### {SUBSECTION}\n") and "**met**" in text
-    assert comparison_lines(won)[0].startswith("dqn beats sb3-dqn: success +33.3 points")
-    assert distinct_arms(won) == [("dqn", n, 1), ("sb3-dqn", 1, n), ("maskable-ppo", 1, n)]
-    lost = run_of({"dqn": peer, "sb3-dqn": ours, "maskable-ppo": ours})
+    assert comparison_lines(won)[0].startswith(f"{SAME_BUDGET} beats sb3-dqn: success +33.3 points")
+    assert distinct_arms(won) == [(SAME_BUDGET, n, 1), ("sb3-dqn", 1, n), ("maskable-ppo", 1, n)]
+    lost = run_of({SAME_BUDGET: peer, "sb3-dqn": ours, "maskable-ppo": ours})
     assert "**not met**" in report(lost, "cmd", table(lost.rows))
-    assert comparison_lines(lost)[1].startswith("dqn loses to maskable-ppo")
-    tie = run_of({"dqn": ours, "sb3-dqn": ours, "maskable-ppo": peer})
-    assert comparison_lines(tie)[0].startswith("dqn does not clearly beat sb3-dqn") and "not resolved" in \
+    assert comparison_lines(lost)[1].startswith(f"{SAME_BUDGET} loses to maskable-ppo")
+    tie = run_of({SAME_BUDGET: ours, "sb3-dqn": ours, "maskable-ppo": peer})
+    assert comparison_lines(tie)[0].startswith(f"{SAME_BUDGET} does not clearly beat sb3-dqn") and "not resolved" in \
         comparison_lines(tie)[0]
+    shipped_only = run_of({"dqn": ours, "sb3-dqn": peer, "maskable-ppo": peer})  # the shipped DQN trained 6,000
+    assert "Target 3" not in report(shipped_only, "cmd", table(shipped_only.rows))
 
 
 @pytest.mark.parametrize("name", PEERS)
@@ -186,13 +191,15 @@ def test_the_cli_runs_the_peers_beside_ours_from_the_cache(tmp_path: Path, monke
         path.parent.mkdir(parents=True, exist_ok=True)
         model.save(path)
         path.with_suffix(".json").write_text(json.dumps(summary), encoding="utf-8")
+    train_dqn(catalog="hebi-x", episodes=10, seed=0, weights=DEFAULT_WEIGHTS, hyperparameters={"random_episodes": 5},
+              out_dir=same_budget_dir(catalog))  # where `--peers` looks for our 3,500-episode DQN
     docs = tmp_path / "docs" / "BENCHMARKS.md"
     docs.parent.mkdir()
     docs.write_text("# Benchmarks\n\n## Designers\n\nintro\n\n### hebi-x\n\nkeep me\n", encoding="utf-8")
     assert main(["bench", "designers", "--peers", "--goals", "2", "--per-goal", "goals.jsonl", "--json",
                  "--write-docs"]) == 0
     rows = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert [r["designer"] for r in rows] == ["dqn", "hybrid", "policy-search", *PEERS]
+    assert [r["designer"] for r in rows] == ["dqn", SAME_BUDGET, "hybrid", "policy-search", *PEERS]
     assert all(r["available"] and r["success_ci"][0] <= r["success_rate"] <= r["success_ci"][1] for r in rows)
     lines = [json.loads(line) for line in (tmp_path / "goals.jsonl").read_text(encoding="utf-8").splitlines()]
     assert len(lines) == 2 * len(rows) and {line["goal_index"] for line in lines} == {0, 1}

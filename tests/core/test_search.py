@@ -20,7 +20,8 @@ from armforge.goal import GOAL_BOUND_M, Goal, quaternion_from_rotation
 from armforge.kinematics import end_effector_position, frames
 from armforge.objective import Weights
 from armforge.reach import ReachCache, ReachChecker, reach_excluded
-from armforge.reach.bounds import cone_excluded, wrist_excluded
+from armforge.reach.bounds import cone_excluded, prefix_screen, slot_reach_m, wrist_excluded
+from armforge.task import Task
 
 ACTUATOR = {"group": "actuator", "inputs": ["base", "mount"], "output": "flange", "output_offset_m": 0.05,
             "peak_torque_nm": 10.0, "continuous_torque_nm": 5.0}
@@ -120,6 +121,30 @@ def test_reach_bound_never_excludes_a_reachable_goal() -> None:
             continue
         assert not reach_excluded(arm, goal + rng.normal(0, 0.005, 3) * 0.5), arm.names
         tested += 1
+
+
+def test_prefix_bound_never_excludes_a_prefix_of_a_reaching_arm() -> None:
+    """Every prefix of an arm that reaches a goal (its tool point at random joint angles) is kept by the
+    screen greedy rollouts use (hebi-x's continuous link included); a short complete arm is excluded from a
+    far goal that its one-joint prefix, with nine free slots, may still reach."""
+    rng = np.random.default_rng(5)
+    for name in ("hebi-x", "paper-mini"):
+        catalog = load_catalog(name)
+        tested = 0
+        while tested < 150:
+            arm = _random_arm(catalog, rng)
+            goal = end_effector_position(arm, rng.uniform(-math.pi, math.pi, arm.n_joints))
+            if len(arm.slots) > catalog.max_modules or np.any(np.abs(goal) > 3):
+                continue
+            screen = prefix_screen(Task.single(Goal(tuple(float(v) for v in goal))), catalog.max_modules)
+            for k in range(1, len(arm.slots) + 1):
+                assert not screen(Arrangement(catalog, arm.slots[:k])), (name, arm.names, k)
+            tested += 1
+    catalog = load_catalog("hebi-x")
+    assert slot_reach_m(catalog) == pytest.approx(0.75 + 0.04)  # the continuous link at its longest
+    far = prefix_screen(Task.single(Goal((0.0, 0.0, 1.5))), catalog.max_modules)
+    assert far(Arrangement.from_names(catalog, ["X5-1", "gripper"]))
+    assert not far(Arrangement.from_names(catalog, ["X5-1"]))
 
 
 def test_reach_bound_is_exact_for_one_joint() -> None:
