@@ -66,9 +66,12 @@ from armforge.rl.sac import (
     single_thread,
     to_bounds,
 )
+from armforge.rl.tasks import WEIGHT_FEATURES, WeightMix, cost_bound, reward_scale, weight_features
 from armforge.rl.training import METRICS_NAME, Callback, MetricsLog, Progress, RecentStats, Timer, TrainResult
 
 ALGORITHM = "hybrid"
+CONDITIONED_INPUTS = ["arrangement", "goal", "weights"]
+"""What a hybrid trained with `sample_weights` reads (artifact metadata "inputs"); older ones read no weights."""
 
 # --- networks ----------------------------------------------------------------------------------------
 
@@ -93,24 +96,30 @@ class Layout:
     max_modules: int
     n_modules: int
     link_index: int
+    weight_dim: int = 0
+    """Width of the weights' features in the context (WEIGHT_FEATURES when conditioned on the weights, else 0)."""
 
     @property
     def context_dim(self) -> int:
-        return self.max_modules * self.n_modules + 3
+        return self.max_modules * self.n_modules + 3 + self.weight_dim
 
     @property
     def state_dim(self) -> int:
         return self.max_modules * (self.n_modules + SLOT_VARIABLES)
 
-    def inputs(self, state: Any, goal: Any) -> Inputs:
-        """Network inputs from goal-free states (B, state_dim) and goals (B, 3) in m (arrays or tensors)."""
+    def inputs(self, state: Any, goal: Any, weights: Any = None) -> Inputs:
+        """Network inputs from goal-free states (B, state_dim), goals (B, 3) in m and, when conditioned, the
+        weights' features (B, weight_dim) (arrays or tensors)."""
         s = torch.as_tensor(state, dtype=torch.float32).reshape(-1, self.state_dim)
         g = torch.as_tensor(goal, dtype=torch.float32).reshape(-1, 3)
         width = self.max_modules * self.n_modules
         onehot = s[:, :width]
         variables = s[:, width:].reshape(-1, self.max_modules, SLOT_VARIABLES)
         types = onehot.reshape(-1, self.max_modules, self.n_modules)[:, :, self.link_index:self.link_index + 1]
-        return Inputs(torch.cat([onehot, g], dim=1), variables, types)
+        parts = [onehot, g]
+        if self.weight_dim:
+            parts.append(torch.as_tensor(weights, dtype=torch.float32).reshape(-1, self.weight_dim))
+        return Inputs(torch.cat(parts, dim=1), variables, types)
 
 
 def new_networks(cfg: HybridConfig, layout: Layout, seed: int) -> tuple[HybridQNet, SACLearner]:
@@ -134,17 +143,27 @@ class HybridPolicy:
     """A trained hybrid designer bound to its catalog: `greedy(goal, weights) -> Arrangement`."""
 
     def __init__(self, q_net: HybridQNet, actor: Actor, catalog: Catalog, *, max_modules: int | None = None,
-                 weights: Weights | None = None) -> None:
+                 weights: Weights | None = None, conditioned: bool = False) -> None:
         self.q_net = q_net.eval()
         self.actor = actor.eval()
         self.catalog = catalog
         self.max_modules = max_modules or catalog.max_modules
+        self.conditioned = conditioned
+        """Whether the networks read the weights (artifact metadata "inputs" lists "weights")."""
         self.weights = weights or Weights()
-        """The weights the policy was trained for; its choices do not depend on other weights."""
+        """The weights it designs for: a conditioned policy's are set per design (`for_weights`); an older
+        policy's are those it was trained for, whatever weights a design asks for."""
         link_index, link = continuous_link(catalog)
-        self.layout = Layout(self.max_modules, len(catalog), link_index)
+        self.layout = Layout(self.max_modules, len(catalog), link_index, WEIGHT_FEATURES if conditioned else 0)
         bounds = np.array(link.variable_bounds)
         self.low, self.high = bounds[:, 0], bounds[:, 1]
+
+    def for_weights(self, weights: Weights) -> HybridPolicy:
+        """This policy designing for `weights` (itself when it is not conditioned on them)."""
+        if not self.conditioned or weights == self.weights:
+            return self
+        return HybridPolicy(self.q_net, self.actor, self.catalog, max_modules=self.max_modules, weights=weights,
+                            conditioned=True)
 
     @classmethod
     def from_artifact(cls, artifact: PolicyArtifact, catalog: Catalog | None = None) -> HybridPolicy:
@@ -158,7 +177,8 @@ class HybridPolicy:
         except TypeError as exc:
             raise PolicyError(f"{artifact.path}: hybrid hyperparameters do not match this armforge ({exc})") from None
         max_modules = int(meta.get("max_modules", catalog.max_modules))
-        layout = Layout(max_modules, len(catalog), continuous_link(catalog)[0])
+        conditioned = "weights" in (meta.get("inputs") or [])
+        layout = Layout(max_modules, len(catalog), continuous_link(catalog)[0], WEIGHT_FEATURES if conditioned else 0)
         q_net, sac = new_networks(cfg, layout, 0)
         try:
             q_net.load_state_dict(artifact.state_dicts["q_net"])
@@ -167,14 +187,15 @@ class HybridPolicy:
             raise PolicyError(f"{artifact.path}: the hybrid networks do not fit catalog {catalog.name!r} "
                               f"({str(exc).splitlines()[0]})") from None
         w = meta.get("weights", {})
-        return cls(q_net, sac.actor, catalog, max_modules=max_modules,
-                   weights=Weights(float(w.get("joints", DEFAULT_WEIGHTS.joints)),
-                                   float(w.get("mass", DEFAULT_WEIGHTS.mass))))
+        return cls(q_net, sac.actor, catalog, max_modules=max_modules, conditioned=conditioned,
+                   weights=DEFAULT_WEIGHTS if conditioned else Weights(float(w.get("joints", DEFAULT_WEIGHTS.joints)),
+                                                                       float(w.get("mass", DEFAULT_WEIGHTS.mass))))
 
     def q_values(self, arrangement: Arrangement, goal: Sequence[float]) -> tuple[np.ndarray, tuple[float, float]]:
         """(Q-values (n_modules,) with invalid modules at -inf, the link (extension m, twist rad) the actor picks)."""
         env_state = _state_vector(self.catalog, arrangement, self.max_modules)
-        x = self.layout.inputs(env_state, np.asarray(goal, dtype=np.float32))
+        x = self.layout.inputs(env_state, np.asarray(goal, dtype=np.float32),
+                               weight_features(self.weights) if self.conditioned else None)
         with torch.no_grad():
             q = self.q_net(x)[0].double().numpy()
             u = self.actor.greedy(x)[0].double().numpy()
@@ -185,13 +206,12 @@ class HybridPolicy:
     def greedy(self, goal: Sequence[float], weights: Weights | None = None,
                excluded: Screen | None = None) -> Arrangement:
         """The arrangement built by always taking the best valid module, links shaped by the actor
-        (`armforge.rl.rollout`).
-
-        `weights` is accepted for the designer interface; the policy was trained for `self.weights`.
+        (`armforge.rl.rollout`, `excluded` its screen), for `weights` (None: `self.weights`) when the policy is
+        conditioned on them; an older policy designs for the weights it was trained for.
         """
-        del weights
+        policy = self.for_weights(weights) if weights is not None else self
         with single_thread():
-            return greedy_rollout(self, goal, excluded)
+            return greedy_rollout(policy, goal, excluded)
 
 
 def _state_vector(catalog: Catalog, arrangement: Arrangement, max_modules: int) -> np.ndarray:
@@ -214,18 +234,21 @@ class _Learner:
         self.q_target.requires_grad_(False)
         self.q_opt = adam(self.q_net.parameters(), lr=cfg.dqn_lr)
         n = layout.n_modules
-        self.buffer = ReplayBuffer(cfg.buffer_size, {
+        fields: dict[str, tuple[tuple[int, ...], Any]] = {
             "state": ((layout.state_dim,), np.float32), "goal": ((3,), np.float32), "action": ((), np.int64),
             "u": ((2,), np.float32), "reward": ((), np.float32), "next_state": ((layout.state_dim,), np.float32),
-            "done": ((), np.float32), "mask": ((n,), np.bool_), "next_mask": ((n,), np.bool_)}, rng)
+            "done": ((), np.float32), "mask": ((n,), np.bool_), "next_mask": ((n,), np.bool_)}
+        if layout.weight_dim:
+            fields["weights"] = ((layout.weight_dim,), np.float32)
+        self.buffer = ReplayBuffer(cfg.buffer_size, fields, rng)
         self.gradient_steps = 0
         self.losses = {"dqn_loss": 0.0, "critic_loss": 0.0, "actor_loss": 0.0, "alpha": self.sac.alpha}
 
     def update(self, generator: torch.Generator) -> None:
         cfg, link = self.cfg, self.layout.link_index
         batch = {k: torch.from_numpy(v) for k, v in self.buffer.sample(cfg.batch_size).items()}
-        x = self.layout.inputs(batch["state"], batch["goal"])
-        x_next = self.layout.inputs(batch["next_state"], batch["goal"])
+        x = self.layout.inputs(batch["state"], batch["goal"], batch.get("weights"))
+        x_next = self.layout.inputs(batch["next_state"], batch["goal"], batch.get("weights"))
         with torch.no_grad():
             safe = batch["next_mask"].clone()
             safe[:, 0] |= ~safe.any(dim=1)  # terminal rows: any finite column; (1 - done) zeroes them
@@ -278,7 +301,7 @@ def _validate(policy: HybridPolicy, env: HybridArmEnv, weights: Weights) -> list
     """Greedy rollouts on the five validation goals."""
     records = []
     for goal in VALIDATION_GOALS_M:
-        arrangement = policy.greedy(goal)
+        arrangement = policy.greedy(goal, weights)
         complete = arrangement.is_complete
         reached = complete and env.reach.check(arrangement, Goal(goal)).reached
         objective = (1.0 if reached else 0.0) - weights.cost(arrangement) - (0.0 if complete else 1.0)
@@ -315,9 +338,12 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
     checker = ReachChecker(settings=IKSettings(rounds=cfg.ik_rounds, restarts=cfg.ik_restarts))
     env = HybridArmEnv(cat, weights=weights, checker=checker, tolerance_m=cfg.tolerance_m, goal=goal)
     env.reset(seed=seed)
-    layout = Layout(env.max_modules, env.n_modules, env.link_index)
+    conditioned = cfg.sample_weights
+    layout = Layout(env.max_modules, env.n_modules, env.link_index, WEIGHT_FEATURES if conditioned else 0)
+    bound, weight_mix = cost_bound(cat, env.max_modules), WeightMix()
     learner = _Learner(cfg, layout, seed, rng)
-    policy = HybridPolicy(learner.q_net, learner.sac.actor, cat, max_modules=env.max_modules, weights=weights)
+    policy = HybridPolicy(learner.q_net, learner.sac.actor, cat, max_modules=env.max_modules, weights=weights,
+                          conditioned=conditioned)
     stats = RecentStats(cfg.stats_window)
     out_dir.mkdir(parents=True, exist_ok=True)
     checkpoint_path, metrics_path = out_dir / CHECKPOINT_NAME, out_dir / METRICS_NAME
@@ -346,6 +372,11 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
     stopped = False
     width = layout.state_dim
     while episode < episodes:
+        features = None  # the episode's weights as the networks read them (conditioned runs)
+        if conditioned:  # each episode's weights from the mix; penalties divided by s(w), as the DQN's
+            env.weights = weight_mix.draw(rng)
+            env.reward_scale = reward_scale(env.weights, bound)
+            features = weight_features(env.weights)
         obs, info = env.reset()
         temperature = cfg.temperature(episode)
         steps: list[Step] = []
@@ -355,7 +386,7 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
         while not done:
             mask = info["action_mask"]
             valid = np.flatnonzero(mask)
-            x = layout.inputs(obs[:width], obs[width:])
+            x = layout.inputs(obs[:width], obs[width:], features)
             if episode < cfg.random_episodes:
                 k = int(rng.choice(valid))
                 u = rng.uniform(-1.0, 1.0, 2)
@@ -371,7 +402,7 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
             next_obs, reward, done, _, info = env.step((k, values.astype(np.float32)))
             learner.buffer.add(state=obs[:width], goal=obs[width:], action=k, u=u, reward=reward,
                                next_state=next_obs[:width], done=float(done), mask=mask,
-                               next_mask=info["action_mask"])
+                               next_mask=info["action_mask"], weights=features)
             steps.append(Step(obs[:width], k, info["step_penalty"], next_obs[:width], done, info["terminal"],
                               info["action_mask"]))
             infos.append(info)
@@ -393,12 +424,13 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
                 for step, r, extra in zip(steps, rewards, us, strict=True):
                     learner.buffer.add(state=step.state, goal=her_goal, action=step.action, u=extra[:2], reward=r,
                                        next_state=step.next_state, done=float(step.done),
-                                       mask=extra[2:] > 0.5, next_mask=step.next_mask)
+                                       mask=extra[2:] > 0.5, next_mask=step.next_mask, weights=features)
         episode += 1
         timer.tick()
         stats.add(episode_return, success)
         metrics.write({"episode": episode, "return": episode_return, "success": success, "length": len(steps),
                        "temperature": temperature, "goal_m": env.goal.tolist(),
+                       "weights": [env.weights.joints, env.weights.mass],
                        "arrangement": env.arrangement.to_json()["modules"]})
         if episode % cfg.validate_every == 0 or episode == episodes:
             validation = _validate(policy, env, weights)
@@ -422,7 +454,8 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
     meta = policy_metadata(algorithm=ALGORITHM, catalog=cat, hyperparameters=cfg, weights=weights, seed=seed,
                            episodes=episode, metrics=summary, command=command,
                            extra={"max_modules": env.max_modules, "tolerance_m": cfg.tolerance_m,
-                                  "environment": "armforge/HybridArm-v0"})
+                                  "environment": "armforge/HybridArm-v0",
+                                  **({"inputs": CONDITIONED_INPUTS} if conditioned else {})})
     policy_path = save_policy(out_dir / POLICY_NAME, {"q_net": learner.q_net.state_dict(),
                                                       "actor": learner.sac.actor.state_dict()}, meta)
     return TrainResult(ALGORITHM, policy_path, checkpoint_path, metrics_path, episode, stopped, summary)

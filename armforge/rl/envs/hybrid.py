@@ -90,6 +90,9 @@ class HybridArmEnv(gym.Env[Any, Any]):
         self.catalog = load_catalog(catalog) if isinstance(catalog, str) else catalog
         self.link_index, self.link = continuous_link(self.catalog)
         self.weights = weights or DEFAULT_WEIGHTS
+        """The weights of the step penalties (a trainer conditioned on the weights sets them per episode)."""
+        self.reward_scale = 1.0
+        """s(w) the penalties are divided by (armforge.rl.tasks.reward_scale; 1 unless a trainer sets it)."""
         self.max_modules = max_modules or self.catalog.max_modules
         self.fixed_goal = None if goal is None else Goal.parse(goal)
         self.goal_conditioned = goal_conditioned
@@ -142,7 +145,7 @@ class HybridArmEnv(gym.Env[Any, Any]):
             return self._observation(), -1.0, True, False, refused_info(self.n_modules)
         slot = Slot(index, clip_link_values(self.catalog, values)) if self.catalog.modules[index].variables \
             else Slot(index)
-        self.arrangement, info = append_slot(self.arrangement, slot, self.weights)
+        self.arrangement, info = append_slot(self.arrangement, slot, self.weights, self.reward_scale)
         info["slot_values"] = list(slot.values)
         terminal, terminated, self._achieved = terminal_outcome(self.arrangement, self.task, self.reach,
                                                                 self.max_modules, info)
