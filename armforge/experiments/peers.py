@@ -442,8 +442,8 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
              f"`{command}`: the first {len(run.goals)} goals of the {run.stream} stream, catalog {run.catalog}, "
              f"seed {run.seed} (IK restarts); {run.seconds:.0f} s of designing in all, load average "
              f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min) at the end "
-             f"({time.strftime('%Y-%m-%d')}). The peers (armforge/experiments/peers.py) trained on ModularArm-v0 "
-             f"as the shipped DQN did: same reach check, default weights, training-stream goals (seed "
+             f"({time.strftime('%Y-%m-%d')}). The peers (armforge/experiments/peers.py) trained on ModularArm-v0 in "
+             f"its plain mode (one goal, default weights; our reach check), training-stream goals (seed "
              f"{PEER_SEED}), {PEER_EPISODES:,} episodes counted as episodes; they design by their greedy rollout "
              "under the action mask, one reach check per goal. Of ours, `dqn-same-budget` is the like-for-like row "
              f"(`armforge train dqn` with its defaults for the same {PEER_EPISODES:,} episodes and seed {PEER_SEED}, "
@@ -482,8 +482,8 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
     if same:
         met = all(beats(c) for _, c in same)
         lines += ["", f"Target 3 (ours beats both peers on success and mean F at the same episode budget; judged on "
-                      f"`{SAME_BUDGET}`, the one of ours trained on the same env with the same {PEER_EPISODES} "
-                      f"episodes, by paired 95 % intervals above 0): **{'met' if met else 'not met'}** in this run."]
+                      f"`{SAME_BUDGET}`, the one of ours trained for the same {PEER_EPISODES:,} episodes with the same "
+                      f"seed, by paired 95 % intervals above 0): **{'met' if met else 'not met'}** in this run."]
     return "\n".join(lines) + "\n"
 
 

@@ -405,7 +405,12 @@ class _HybridFields:
 @dataclass(frozen=True)
 class HybridConfig(TaskMixConfig, _HybridFields):
     """Hyperparameters of the joint DQN + SAC designer: its own (_HybridFields), then the task mix
-    (TaskMixConfig), in that order."""
+    (TaskMixConfig), in that order. Of the task mix the hybrid reads only `sample_weights` (HybridArm-v0 has
+    one goal and one environment)."""
+
+    sample_weights: bool = False
+    """Draw each episode's weights (armforge.rl.tasks.WeightMix) and let the networks read them; false (the
+    default, what the shipped hebi-x-hybrid trained with): every episode has the run's weights."""
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -68,6 +68,7 @@ from armforge.rl.sac import (
 )
 from armforge.rl.tasks import WEIGHT_FEATURES, WeightMix, cost_bound, reward_scale, weight_features
 from armforge.rl.training import METRICS_NAME, Callback, MetricsLog, Progress, RecentStats, Timer, TrainResult
+from armforge.task import Task
 
 ALGORITHM = "hybrid"
 CONDITIONED_INPUTS = ["arrangement", "goal", "weights"]
@@ -164,6 +165,12 @@ class HybridPolicy:
             return self
         return HybridPolicy(self.q_net, self.actor, self.catalog, max_modules=self.max_modules, weights=weights,
                             conditioned=True)
+
+    def conditioned_on(self, task: Task, weights: Weights) -> HybridPolicy:
+        """This policy for one design (`armforge.designers.facade.bind_designer`): for its weights; the task's
+        goals still reach it one position at a time (HybridArm-v0 has one goal)."""
+        del task
+        return self.for_weights(weights)
 
     @classmethod
     def from_artifact(cls, artifact: PolicyArtifact, catalog: Catalog | None = None) -> HybridPolicy:

@@ -111,15 +111,16 @@ def test_design_runs_a_hybrid_policy_and_reports_the_measured_reach(tmp_path: Pa
 
 
 def test_a_hybrid_conditioned_on_the_weights_reads_them_and_older_ones_do_not(tmp_path: Path) -> None:
-    """By default (sample_weights) each episode draws its weights and the networks read them; the artifact
-    says so, and the user's weights change the Q-values. With sample_weights false the run and its policy
-    are those of before (no weight inputs; the trained-for weights whatever a design asks)."""
+    """With sample_weights each episode draws its weights and the networks read them; the artifact says so,
+    and the user's weights change the Q-values. By default (sample_weights false) the run and its policy are
+    those of before (no weight inputs; the trained-for weights whatever a design asks)."""
     import json
 
     from armforge.arrangement import Arrangement
     from armforge.rl.tasks import WEIGHT_FEATURES
 
-    result = train("hybrid", catalog="hebi-x", episodes=30, seed=1, hyperparameters=TINY, out_dir=tmp_path / "c")
+    result = train("hybrid", catalog="hebi-x", episodes=30, seed=1, hyperparameters={**TINY, "sample_weights": True},
+                   out_dir=tmp_path / "c")
     artifact = load_policy(result.policy_path)
     assert artifact.metadata["inputs"] == ["arrangement", "goal", "weights"]
     lines = [json.loads(x) for x in result.metrics_path.read_text().splitlines() if '"return"' in x]
@@ -131,8 +132,7 @@ def test_a_hybrid_conditioned_on_the_weights_reads_them_and_older_ones_do_not(tm
     assert not np.allclose(cheap.q_values(empty, GOAL)[0], heavy.q_values(empty, GOAL)[0])
     assert policy.greedy(GOAL, Weights(1.0, 1.0)).slots == heavy.greedy(GOAL).slots
 
-    plain = train("hybrid", catalog="hebi-x", episodes=3, seed=1, hyperparameters={**TINY, "sample_weights": False},
-                  out_dir=tmp_path / "p")
+    plain = train("hybrid", catalog="hebi-x", episodes=3, seed=1, hyperparameters=TINY, out_dir=tmp_path / "p")
     old = HybridPolicy.from_artifact(load_policy(plain.policy_path))
     assert "inputs" not in load_policy(plain.policy_path).metadata and not old.conditioned
     assert old.for_weights(Weights(1.0, 1.0)) is old
