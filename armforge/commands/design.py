@@ -40,7 +40,8 @@ def add_parser(sub: Any) -> None:
                    "greedy rollout; add +search for policy-guided search (default: the catalog's default "
                    "designer, its shipped DQN with search)")
     p.add_argument("--greedy", action="store_true", help="the policy's greedy rollout alone, whatever the mode "
-                   "--policy names (without --policy: the default designer's policy); a policy conditioned on "
+                   "--policy names (without --policy: the default designer's policy): one rollout, no search, skipping "
+                   "modules after which a sound bound proves the goals out of reach; a policy conditioned on "
                    "the weights and the task rolls out for the given ones")
     p.add_argument("--catalog", default=None, help="catalog the policy must be trained for (name or path)")
     add_weight_args(p)
