@@ -92,7 +92,12 @@ def test_the_task_mix_fields_are_declared_once_and_named_flat(cls: type[configs.
     flat, gets its default, and a bad value is refused naming it (the API's 422 per hyperparameter)."""
     assert [f.name for f in dataclasses.fields(configs.TaskMixConfig)] == TASK_MIX
     declaring = [c for c in cls.__mro__ if set(TASK_MIX) & set(c.__dict__.get("__annotations__", {}))]
-    assert declaring == [configs.TaskMixConfig]
+    # HybridConfig re-declares one of them, only for its default: it conditions on the weights when asked
+    # (sample_weights false by default, what the shipped hebi-x-hybrid trained with)
+    overrides = {c: set(TASK_MIX) & set(c.__dict__.get("__annotations__", {})) for c in declaring[:-1]}
+    assert declaring[-1] is configs.TaskMixConfig
+    assert overrides == ({} if cls is DQNConfig else {HybridConfig: {"sample_weights"}})
+    assert cls().sample_weights is (cls is DQNConfig)
     assert [f.name for f in dataclasses.fields(cls)][-len(TASK_MIX):] == TASK_MIX  # after the algorithm's own
     assert set(TASK_MIX) <= {f.name for f in dataclasses.fields(cls)}
     assert set(TASK_MIX) <= set(json_schema(cls)["properties"]) and set(TASK_MIX) <= set(configs.field_docs(cls))
