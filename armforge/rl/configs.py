@@ -261,6 +261,12 @@ class _DQNFields:
     """A fixed training goal (x, y, z) in m (every task that one position); empty: the task mix below."""
     hindsight_weights: Annotated[int, between(0, 8)] = 0
     """Extra copies of every stored transition under other weights drawn from the mix (rewards recomputed)."""
+    select_goals: Annotated[int, between(0, 1000)] = 0
+    """Goals of the validation stream on which the net's screened greedy designs are scored at every weight
+    setting of armforge.rl.dqn.SELECTION_WEIGHTS, every `select_every` episodes; the best-scoring net (success
+    first, then F at the default weights) is also written as best-greedy.pt. 0: off. policy.pt is the same."""
+    select_every: Annotated[int, at_least(1)] = 500
+    """Episodes between those scorings (one is always made at the end)."""
 
 
 @dataclass(frozen=True)

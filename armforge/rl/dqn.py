@@ -42,6 +42,7 @@ from armforge.catalog import Catalog, load_catalog
 from armforge.errors import ConfigError, PolicyError
 from armforge.goal import Goal
 from armforge.objective import DEFAULT_WEIGHTS, Weights
+from armforge.reach.bounds import prefix_screen
 from armforge.rl.artifacts import (
     CHECKPOINT_NAME,
     POLICY_NAME,
@@ -432,6 +433,42 @@ def _validate(policy: DQNPolicy, reach: TaskReachSource, weights: Weights) -> li
     return records
 
 
+SELECTION_WEIGHTS = (Weights(0.0, 0.0), DEFAULT_WEIGHTS, Weights(0.2, 0.05), Weights(0.0, 2.0), Weights(1.0, 1.0))
+"""The weight grid a run's greedy designs are scored on when it selects a greedy policy (issue 14's grid)."""
+BEST_GREEDY_NAME = "best-greedy.pt"
+"""The file a run that selects a greedy policy writes beside policy.pt."""
+
+
+def greedy_score(policy: DQNPolicy, reach: TaskReachSource, goals: Sequence[Sequence[float]]) -> dict[str, Any]:
+    """The policy's screened greedy designs (the greedy mode's: `armforge.reach.bounds.prefix_screen`) for
+    one-goal tasks at `goals` under every weight setting of SELECTION_WEIGHTS, checked by the run's reach check:
+    {"success": over all of them, "per_weights": success per setting, "objective_default": mean F at the
+    default weights}."""
+    per_weights, default_objectives = [], []
+    for weights in SELECTION_WEIGHTS:
+        hits = 0
+        for position in goals:
+            goal = Goal.parse(list(position))
+            task = Task.single(goal)
+            arm = policy.conditioned_on(task, weights).greedy(excluded=prefix_screen(task, policy.max_modules))
+            reached = arm.is_complete and reach.reached(arm, goal)
+            hits += bool(reached)
+            if weights == DEFAULT_WEIGHTS:
+                default_objectives.append((1.0 if reached else 0.0) - weights.cost(arm)
+                                          - (0.0 if arm.is_complete else 1.0))
+        per_weights.append(hits / len(goals))
+    return {"success": float(np.mean(per_weights)), "per_weights": per_weights,
+            "objective_default": float(np.mean(default_objectives))}
+
+
+def selection_goals(n: int) -> list[list[float]]:
+    """The first `n` goals of the validation stream (armforge.experiments.streams: never a training or a test
+    goal), where a run chooses its greedy policy."""
+    from armforge.experiments.streams import stream  # the evaluation streams live with the experiments
+
+    return [[float(v) for v in g] for g in stream("validation").goals(n)]
+
+
 def episode_record(episode: Episode, finished: int, temperature: float) -> dict[str, Any]:
     """The metrics line of a finished episode (shared with the hybrid)."""
     info = episode.info
@@ -520,6 +557,9 @@ class _Run:
         self.finished, self.total_steps = 0, 0
         self.pending: list[Episode] = []  # episodes the last vector step ended, not yet recorded
         self.validation: list[dict[str, Any]] | None = None
+        self.best_greedy: dict[str, Any] | None = None
+        """With select_goals: the best greedy score so far, its episode and a copy of the net's state."""
+        self.selection = selection_goals(config.select_goals) if config.select_goals else []
         if resume:
             self._resume()
         self.metrics = MetricsLog(self.metrics_path, resume_from_episode=self.finished if resume else None)
@@ -541,6 +581,7 @@ class _Run:
         self.stats.load(state["stats"])
         self.finished, self.total_steps = int(state["episode"]), int(state["total_steps"])
         self.validation = state["validation"]
+        self.best_greedy = state.get("best_greedy")
         self.vector.load(state["vector"], lambda _env, action, _u: action)
         self.pending = [_restore_episode(e) for e in state["pending"]]
 
@@ -553,7 +594,7 @@ class _Run:
             "target_net": learner.target_net.state_dict(), "optimizer": learner.optimizer.state_dict(),
             "buffer": learner.buffer.state(), "gradient_steps": learner.gradient_steps,
             "last_loss": learner.last_loss, "rng": numpy_rng_state(self.rng), "stats": self.stats.state(),
-            "validation": self.validation, "vector": self.vector.state(),
+            "validation": self.validation, "best_greedy": self.best_greedy, "vector": self.vector.state(),
             "pending": [_saved_episode(e) for e in self.pending]})
         self.metrics.flush()
 
@@ -611,6 +652,8 @@ class _Run:
                                         DEFAULT_WEIGHTS)
             learner.q_net.train()
             self.metrics.write({"episode": self.finished, "validation": self.validation})
+        if self.selection and (self.finished % config.select_every == 0 or self.finished == episodes):
+            self._select()
         validation = self.validation
         return Progress(
             algorithm=ALGORITHM, episode=self.finished, total_episodes=episodes, mean_reward=self.stats.mean_reward,
@@ -618,6 +661,18 @@ class _Run:
             validation_success=None if validation is None else float(np.mean([v["reached"] for v in validation])),
             validation=validation, extra={"temperature": temperature, "loss": learner.last_loss,
                                           "buffer": float(len(learner.buffer))})
+
+    def _select(self) -> None:
+        """Score the net's greedy designs on the selection goals; keep a copy of the best net."""
+        learner = self.learner
+        score = greedy_score(DQNPolicy(learner.q_net, self.cat, max_modules=self.slots), self.reach, self.selection)
+        learner.q_net.train()
+        self.metrics.write({"episode": self.finished, "greedy_selection": score})
+        best = self.best_greedy
+        if best is None or (score["success"], score["objective_default"]) > (best["success"],
+                                                                              best["objective_default"]):
+            self.best_greedy = {"episode": self.finished, **score,
+                                "q_net": {k: v.detach().clone() for k, v in learner.q_net.state_dict().items()}}
 
     def _vector_step(self, updating: Updates) -> None:
         """One action in every active environment: the actions first, then the gradient steps start, then the
@@ -675,6 +730,17 @@ class _Run:
                                extra={"max_modules": self.slots, "tolerance_m": self.config.tolerance_m,
                                       "inputs": INPUTS})
         save_policy(self.policy_path, {"q_net": self.learner.q_net.state_dict()}, meta)
+        if self.best_greedy is not None:
+            chosen = {k: v for k, v in self.best_greedy.items() if k != "q_net"}
+            summary["greedy_selection"] = chosen
+            best_meta = policy_metadata(
+                algorithm=ALGORITHM, catalog=self.cat, hyperparameters=self.config, weights=self.weights,
+                seed=self.seed, episodes=int(chosen["episode"]),
+                metrics={"greedy_selection": chosen, "selection_goals": len(self.selection)}, command=command,
+                extra={"max_modules": self.slots, "tolerance_m": self.config.tolerance_m, "inputs": INPUTS,
+                       "selected_from": f"{self.finished} episodes of the run; the net after episode "
+                                        f"{chosen['episode']}, the best greedy score on the validation stream"})
+            save_policy(self.policy_path.with_name(BEST_GREEDY_NAME), {"q_net": self.best_greedy["q_net"]}, best_meta)
         return TrainResult(ALGORITHM, self.policy_path, self.checkpoint_path, self.metrics_path, self.finished,
                            stopped, summary)
 
