@@ -34,9 +34,10 @@ def shipped_mode(name: str) -> DesignMode:
     designers (armforge.designers.DEFAULT_DESIGNERS: hebi-x-dqn, paper-mini-dqn design by search),
     else the registry's default, search. For hebi-x-hybrid, measured on the first 200 goals of the
     validation stream (`scripts/bench_design.py --policy hebi-x-hybrid --mode M --goals 200
-    --stream validation`, 2026-12-16, load average ~6 on 2 cores): search reaches 99.5 % (greedy 83.0 %)
-    with arms of 1.34 kg (greedy 3.15 kg) but takes a median 1.2 s of CPU per design (greedy 14 ms);
-    register a version with designer_mode "greedy" where that latency matters more."""
+    --stream validation`, re-run 2026-12-16, 21:48-21:52 UTC, with the greedy mode's reach screen, load ~1.3):
+    search reaches 100 % (greedy 97.5 %) with arms of 1.35 kg (greedy 2.79 kg), mean F 0.812 (greedy
+    0.587), at a median 117 ms of CPU per design (greedy 11 ms); register a version with designer_mode
+    "greedy" where that latency matters more."""
     modes = {str(spec.policy): spec.mode for spec in DEFAULT_DESIGNERS.values()}
     return modes.get(name, DEFAULT_DESIGNER_MODE)
 

@@ -320,3 +320,22 @@ def test_screened_greedy_never_finishes_an_arm_the_bound_proves_short() -> None:
     assert bound.greedy(excluded=lambda a: False).slots == plain.slots
     screened = bound.greedy(excluded=prefix_screen(task, policy.max_modules))
     assert screened.is_complete and not reach_excluded(screened, goal), screened.names
+
+
+def test_a_run_that_selects_a_greedy_policy_writes_the_best_net_and_the_same_policy(tmp_path: Path) -> None:
+    """select_goals scores the greedy designs every select_every episodes (logged), writes the best net as
+    best-greedy.pt with the episode it comes from, and leaves policy.pt as the run without it."""
+    from armforge.rl.dqn import BEST_GREEDY_NAME, SELECTION_WEIGHTS
+
+    plain = _train(tmp_path / "plain", 30, seed=3)
+    chosen = _train(tmp_path / "select", 30, seed=3, select_goals=3, select_every=10)
+    a, b = _weights(plain.policy_path), _weights(chosen.policy_path)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    scores = [json.loads(x) for x in chosen.metrics_path.read_text().splitlines() if "greedy_selection" in x]
+    assert [s["episode"] for s in scores] == [10, 20, 30]
+    assert all(len(s["greedy_selection"]["per_weights"]) == len(SELECTION_WEIGHTS) for s in scores)
+    best = max(scores, key=lambda s: (s["greedy_selection"]["success"], s["greedy_selection"]["objective_default"]))
+    artifact = load_policy(chosen.policy_path.with_name(BEST_GREEDY_NAME))
+    assert artifact.metadata["episodes"] == best["episode"] == chosen.summary["greedy_selection"]["episode"]
+    assert isinstance(DQNPolicy.from_artifact(artifact), DQNPolicy)
+    assert not (tmp_path / "plain" / BEST_GREEDY_NAME).exists()
