@@ -263,8 +263,9 @@ class _DQNFields:
     """Extra copies of every stored transition under other weights drawn from the mix (rewards recomputed)."""
     select_goals: Annotated[int, between(0, 1000)] = 0
     """Goals of the validation stream on which the net's screened greedy designs are scored at every weight
-    setting of armforge.rl.dqn.SELECTION_WEIGHTS, every `select_every` episodes; the best-scoring net (success
-    first, then F at the default weights) is also written as best-greedy.pt. 0: off. policy.pt is the same."""
+    setting of armforge.rl.dqn.SELECTION_WEIGHTS, every `select_every` episodes; the best-scoring net
+    (`armforge.rl.dqn.selection_key`: issue 14's greedy success targets met first, then F at the default
+    weights) is also written as best-greedy.pt. 0: off. policy.pt is the same."""
     select_every: Annotated[int, at_least(1)] = 500
     """Episodes between those scorings (one is always made at the end)."""
 

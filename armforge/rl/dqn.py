@@ -437,6 +437,18 @@ SELECTION_WEIGHTS = (Weights(0.0, 0.0), DEFAULT_WEIGHTS, Weights(0.2, 0.05), Wei
 """The weight grid a run's greedy designs are scored on when it selects a greedy policy (issue 14's grid)."""
 BEST_GREEDY_NAME = "best-greedy.pt"
 """The file a run that selects a greedy policy writes beside policy.pt."""
+SELECTION_SUCCESS = (0.95, 0.90)
+"""Greedy success a selected net should reach: at the default weights, and at every setting of the grid."""
+
+
+def selection_key(score: dict[str, Any]) -> tuple[bool, float, float]:
+    """How greedy scores rank: meeting SELECTION_SUCCESS first (issue 14's greedy targets), then mean F at the
+    default weights, then success over the grid. An arm long enough for every goal reaches nearly all of
+    them at a poor F (what the nets do early in a run), so success alone would choose it."""
+    per = score["per_weights"]
+    default = per[SELECTION_WEIGHTS.index(DEFAULT_WEIGHTS)]
+    meets = default >= SELECTION_SUCCESS[0] and min(per) >= SELECTION_SUCCESS[1]
+    return meets, float(score["objective_default"]), float(score["success"])
 
 
 def greedy_score(policy: DQNPolicy, reach: TaskReachSource, goals: Sequence[Sequence[float]]) -> dict[str, Any]:
@@ -669,8 +681,7 @@ class _Run:
         learner.q_net.train()
         self.metrics.write({"episode": self.finished, "greedy_selection": score})
         best = self.best_greedy
-        if best is None or (score["success"], score["objective_default"]) > (best["success"],
-                                                                              best["objective_default"]):
+        if best is None or selection_key(score) > selection_key(best):
             self.best_greedy = {"episode": self.finished, **score,
                                 "q_net": {k: v.detach().clone() for k, v in learner.q_net.state_dict().items()}}
 

@@ -325,7 +325,7 @@ def test_screened_greedy_never_finishes_an_arm_the_bound_proves_short() -> None:
 def test_a_run_that_selects_a_greedy_policy_writes_the_best_net_and_the_same_policy(tmp_path: Path) -> None:
     """select_goals scores the greedy designs every select_every episodes (logged), writes the best net as
     best-greedy.pt with the episode it comes from, and leaves policy.pt as the run without it."""
-    from armforge.rl.dqn import BEST_GREEDY_NAME, SELECTION_WEIGHTS
+    from armforge.rl.dqn import BEST_GREEDY_NAME, SELECTION_WEIGHTS, selection_key
 
     plain = _train(tmp_path / "plain", 30, seed=3)
     chosen = _train(tmp_path / "select", 30, seed=3, select_goals=3, select_every=10)
@@ -334,8 +334,13 @@ def test_a_run_that_selects_a_greedy_policy_writes_the_best_net_and_the_same_pol
     scores = [json.loads(x) for x in chosen.metrics_path.read_text().splitlines() if "greedy_selection" in x]
     assert [s["episode"] for s in scores] == [10, 20, 30]
     assert all(len(s["greedy_selection"]["per_weights"]) == len(SELECTION_WEIGHTS) for s in scores)
-    best = max(scores, key=lambda s: (s["greedy_selection"]["success"], s["greedy_selection"]["objective_default"]))
+    best = max(scores, key=lambda s: selection_key(s["greedy_selection"]))
     artifact = load_policy(chosen.policy_path.with_name(BEST_GREEDY_NAME))
     assert artifact.metadata["episodes"] == best["episode"] == chosen.summary["greedy_selection"]["episode"]
     assert isinstance(DQNPolicy.from_artifact(artifact), DQNPolicy)
     assert not (tmp_path / "plain" / BEST_GREEDY_NAME).exists()
+    # the issue's success targets first, then F: a long arm that reaches everything at a poor F loses
+    good = {"success": 0.96, "per_weights": [0.95, 0.96, 0.95, 0.92, 0.91], "objective_default": 0.60}
+    long_arm = {"success": 0.99, "per_weights": [0.99] * 5, "objective_default": 0.52}
+    short = {"success": 0.90, "per_weights": [0.95, 0.97, 0.9, 0.85, 0.83], "objective_default": 0.70}
+    assert selection_key(long_arm) < selection_key(good) and selection_key(short) < selection_key(long_arm)
