@@ -164,7 +164,8 @@ def greedy_design(designer: Designer, task: Task, weights: Weights, *, cache: Re
 
 def greedy_screen(designer: Designer, task: Task) -> Screen:
     """The greedy mode's screen for `task`: `prefix_screen` over at most the designer's number of modules."""
-    return prefix_screen(task, getattr(designer, "max_modules", designer.catalog.max_modules))
+    catalog = designer.catalog
+    return prefix_screen(task, catalog, getattr(designer, "max_modules", catalog.max_modules))
 
 
 def bind_designer(designer: Designer, task: Task, weights: Weights) -> Designer:

@@ -331,7 +331,7 @@ class Peer:
         position = goal.position_m if isinstance(goal, Goal) else goal.goals[0].position_m
         if isinstance(goal, Task) and len(goal.goals) != 1:
             raise ConfigError(f"{self.name} designs for one goal (the task has {len(goal.goals)})")
-        arrangement = self.greedy(position, prefix_screen(cache.task(goal), self.max_modules))
+        arrangement = self.greedy(position, prefix_screen(cache.task(goal), self.catalog, self.max_modules))
         if not arrangement.is_complete:
             raise ConfigError(f"{self.name}'s greedy arm is unfinished")
         return evaluate(arrangement, goal, weights, cache=cache)

@@ -122,20 +122,15 @@ def slot_reach_m(catalog: Catalog) -> float:
     return longest
 
 
-def prefix_screen(task: Task, max_modules: int, tolerance_m: float | None = None
-                  ) -> Callable[[Arrangement], bool]:
-    """A test of arrangements, complete or not, for `task`: True when the bound above proves that no
-    arm starting with it (at most `max_modules` modules) reaches one of the task's goal positions."""
+def prefix_screen(task: Task, catalog: Catalog, max_modules: int) -> Callable[[Arrangement], bool]:
+    """A test of `catalog`'s arrangements, complete or not, for `task`: True when the bound above proves that
+    no arm starting with it (at most `max_modules` modules) reaches one of the task's goal positions."""
     goals = [g.array for g in task.goals]
-    tolerance = task.tolerance_m if tolerance_m is None else tolerance_m
-    per_slot: dict[int, float] = {}
+    per_slot = slot_reach_m(catalog)
 
     def excluded(arrangement: Arrangement) -> bool:
-        key = id(arrangement.catalog)
-        if key not in per_slot:
-            per_slot[key] = slot_reach_m(arrangement.catalog)
-        free = 0.0 if arrangement.is_complete else max(0, max_modules - len(arrangement.slots)) * per_slot[key]
-        return any(reach_excluded(arrangement, g, tolerance, free) for g in goals)
+        free = 0.0 if arrangement.is_complete else max(0, max_modules - len(arrangement.slots)) * per_slot
+        return any(reach_excluded(arrangement, g, task.tolerance_m, free) for g in goals)
 
     return excluded
 

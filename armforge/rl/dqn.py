@@ -456,14 +456,14 @@ def greedy_score(policy: DQNPolicy, reach: TaskReachSource, goals: Sequence[Sequ
     one-goal tasks at `goals` under every weight setting of SELECTION_WEIGHTS, checked by the run's reach check:
     {"success": over all of them, "per_weights": success per setting, "objective_default": mean F at the
     default weights}."""
+    tasks = [Task.single(Goal.parse(list(position))) for position in goals]
+    screens = [prefix_screen(task, policy.catalog, policy.max_modules) for task in tasks]
     per_weights, default_objectives = [], []
     for weights in SELECTION_WEIGHTS:
         hits = 0
-        for position in goals:
-            goal = Goal.parse(list(position))
-            task = Task.single(goal)
-            arm = policy.conditioned_on(task, weights).greedy(excluded=prefix_screen(task, policy.max_modules))
-            reached = arm.is_complete and reach.reached(arm, goal)
+        for task, screen in zip(tasks, screens, strict=True):
+            arm = policy.conditioned_on(task, weights).greedy(excluded=screen)
+            reached = arm.is_complete and reach.reached(arm, task.goals[0])
             hits += bool(reached)
             if weights == DEFAULT_WEIGHTS:
                 default_objectives.append((1.0 if reached else 0.0) - weights.cost(arm)
@@ -735,25 +735,24 @@ class _Run:
                    "episodes_per_s": timer.rate, "validation": validation,
                    "validation_success": None if validation is None else float(
                        np.mean([v["reached"] for v in validation]))}
-        meta = policy_metadata(algorithm=ALGORITHM, catalog=self.cat, hyperparameters=self.config,
-                               weights=self.weights, seed=self.seed, episodes=self.finished, metrics=summary,
-                               command=command,
-                               extra={"max_modules": self.slots, "tolerance_m": self.config.tolerance_m,
-                                      "inputs": INPUTS})
-        save_policy(self.policy_path, {"q_net": self.learner.q_net.state_dict()}, meta)
+
+        def save(path: Path, q_net: dict[str, Any], episodes: int, metrics: dict[str, Any], **extra: Any) -> None:
+            save_policy(path, {"q_net": q_net}, policy_metadata(
+                algorithm=ALGORITHM, catalog=self.cat, hyperparameters=self.config, weights=self.weights,
+                seed=self.seed, episodes=episodes, metrics=metrics, command=command,
+                extra={"max_modules": self.slots, "tolerance_m": self.config.tolerance_m, "inputs": INPUTS, **extra}))
+
+        save(self.policy_path, self.learner.q_net.state_dict(), self.finished, summary)
         if self.best_greedy is not None:
             chosen = {k: v for k, v in self.best_greedy.items() if k != "q_net"}
             summary["greedy_selection"] = chosen
-            best_meta = policy_metadata(
-                algorithm=ALGORITHM, catalog=self.cat, hyperparameters=self.config, weights=self.weights,
-                seed=self.seed, episodes=int(chosen["episode"]),
-                metrics={"greedy_selection": chosen, "selection_goals": len(self.selection)}, command=command,
-                extra={"max_modules": self.slots, "tolerance_m": self.config.tolerance_m, "inputs": INPUTS,
-                       "selected_from": f"{self.finished} episodes of the run; the net after episode "
-                                        f"{chosen['episode']}, the best greedy score on the validation stream"})
-            save_policy(self.policy_path.with_name(BEST_GREEDY_NAME), {"q_net": self.best_greedy["q_net"]}, best_meta)
+            save(self.policy_path.with_name(BEST_GREEDY_NAME), self.best_greedy["q_net"], int(chosen["episode"]),
+                 {"greedy_selection": chosen, "selection_goals": len(self.selection)},
+                 selected_from=f"{self.finished} episodes of the run; the net after episode {chosen['episode']}, "
+                               "the best greedy score on the validation stream")
         return TrainResult(ALGORITHM, self.policy_path, self.checkpoint_path, self.metrics_path, self.finished,
                            stopped, summary)
+
 
 def _config_json(config: DQNConfig) -> dict[str, Any]:
     """A config as its checkpoint stores it, parsed back (tuples as lists)."""

@@ -97,8 +97,13 @@ class Layout:
     max_modules: int
     n_modules: int
     link_index: int
-    weight_dim: int = 0
-    """Width of the weights' features in the context (WEIGHT_FEATURES when conditioned on the weights, else 0)."""
+    conditioned: bool = False
+    """Whether the context also holds the weights' features (a policy trained with `sample_weights`)."""
+
+    @property
+    def weight_dim(self) -> int:
+        """Width of the weights' features in the context (0 when not conditioned)."""
+        return WEIGHT_FEATURES if self.conditioned else 0
 
     @property
     def context_dim(self) -> int:
@@ -155,7 +160,7 @@ class HybridPolicy:
         """The weights it designs for: a conditioned policy's are set per design (`for_weights`); an older
         policy's are those it was trained for, whatever weights a design asks for."""
         link_index, link = continuous_link(catalog)
-        self.layout = Layout(self.max_modules, len(catalog), link_index, WEIGHT_FEATURES if conditioned else 0)
+        self.layout = Layout(self.max_modules, len(catalog), link_index, conditioned)
         bounds = np.array(link.variable_bounds)
         self.low, self.high = bounds[:, 0], bounds[:, 1]
 
@@ -185,7 +190,7 @@ class HybridPolicy:
             raise PolicyError(f"{artifact.path}: hybrid hyperparameters do not match this armforge ({exc})") from None
         max_modules = int(meta.get("max_modules", catalog.max_modules))
         conditioned = "weights" in (meta.get("inputs") or [])
-        layout = Layout(max_modules, len(catalog), continuous_link(catalog)[0], WEIGHT_FEATURES if conditioned else 0)
+        layout = Layout(max_modules, len(catalog), continuous_link(catalog)[0], conditioned)
         q_net, sac = new_networks(cfg, layout, 0)
         try:
             q_net.load_state_dict(artifact.state_dicts["q_net"])
@@ -346,7 +351,7 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
     env = HybridArmEnv(cat, weights=weights, checker=checker, tolerance_m=cfg.tolerance_m, goal=goal)
     env.reset(seed=seed)
     conditioned = cfg.sample_weights
-    layout = Layout(env.max_modules, env.n_modules, env.link_index, WEIGHT_FEATURES if conditioned else 0)
+    layout = Layout(env.max_modules, env.n_modules, env.link_index, conditioned)
     bound, weight_mix = cost_bound(cat, env.max_modules), WeightMix()
     learner = _Learner(cfg, layout, seed, rng)
     policy = HybridPolicy(learner.q_net, learner.sac.actor, cat, max_modules=env.max_modules, weights=weights,

@@ -58,18 +58,17 @@ def greedy_rollout(policy: QPolicy, goal: Sequence[float],
         q, link = q_and_link(policy, arrangement, goal)
         if not np.any(np.isfinite(q)):
             break
-        order = [int(k) for k in np.argsort(-q, kind="stable") if np.isfinite(q[k])]
-        chosen = None
-        for k in order if excluded is not None else order[:1]:
-            module = policy.catalog.modules[k]
-            candidate = Arrangement(policy.catalog, (*arrangement.slots, Slot(k, link if module.variables else ())))
-            if chosen is None:
-                chosen = candidate  # the argmax, kept when the bound excludes every valid module
-            if excluded is None or not excluded(candidate):
-                chosen = candidate
-                break
-        assert chosen is not None
-        arrangement = chosen
+        order = [int(k) for k in np.argsort(-q, kind="stable") if np.isfinite(q[k])]  # ties: argmax's order
+        candidates = (_appended(policy.catalog, arrangement, k, link) for k in order)
+        best = next(candidates)
+        if excluded is not None and excluded(best):  # the argmax stays when the bound excludes every module
+            best = next((c for c in candidates if not excluded(c)), best)
+        arrangement = best
         if arrangement.modules[-1].is_end_effector:
             break
     return arrangement
+
+
+def _appended(catalog: Catalog, arrangement: Arrangement, k: int, link: tuple[float, ...]) -> Arrangement:
+    """`arrangement` with module `k` appended (a continuous module with the link values the policy proposes)."""
+    return Arrangement(catalog, (*arrangement.slots, Slot(k, link if catalog.modules[k].variables else ())))

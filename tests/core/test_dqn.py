@@ -254,7 +254,8 @@ def test_conditioned_policy_reads_the_weights_and_the_facade_binds_it(tmp_path: 
     for weights in (cheap, heavy):
         made = design(GOAL, weights, policy=PolicySpec(result.policy_path, "greedy"))
         # the greedy mode's rollout skips modules the sound reach bound excludes (prefix_screen)
-        expected = policy.conditioned_on(task, weights).greedy(excluded=prefix_screen(task, policy.max_modules))
+        expected = policy.conditioned_on(task, weights).greedy(
+            excluded=prefix_screen(task, policy.catalog, policy.max_modules))
         assert made.evaluation.arrangement.slots == expected.slots
         assert made.to_json()["policy"]["mode"] == "greedy"
 
@@ -293,8 +294,9 @@ def test_design_greedy_flag_rolls_out_whatever_mode_is_named(tmp_path: Path,
     line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert line["policy"]["mode"] == "greedy"
     task = Task.single(Goal(GOAL))
-    expected = DQNPolicy.from_artifact(load_policy(result.policy_path)).conditioned_on(
-        task, Weights(0.2, 0.05)).greedy(excluded=prefix_screen(task, 10))
+    policy = DQNPolicy.from_artifact(load_policy(result.policy_path))
+    expected = policy.conditioned_on(task, Weights(0.2, 0.05)).greedy(
+        excluded=prefix_screen(task, policy.catalog, policy.max_modules))
     assert [m["name"] for m in line["arrangement"]["modules"]] == list(expected.names)
     assert main(["design", "--goal", *goal, "--greedy", "--catalog", "paper-mini"]) == 0  # the default designer's
     line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -318,7 +320,7 @@ def test_screened_greedy_never_finishes_an_arm_the_bound_proves_short() -> None:
     plain = bound.greedy()
     assert reach_excluded(plain, goal), plain.names  # the shipped policy's short arm (0.274 m away)
     assert bound.greedy(excluded=lambda a: False).slots == plain.slots
-    screened = bound.greedy(excluded=prefix_screen(task, policy.max_modules))
+    screened = bound.greedy(excluded=prefix_screen(task, catalog, policy.max_modules))
     assert screened.is_complete and not reach_excluded(screened, goal), screened.names
 
 

@@ -136,13 +136,13 @@ def test_prefix_bound_never_excludes_a_prefix_of_a_reaching_arm() -> None:
             goal = end_effector_position(arm, rng.uniform(-math.pi, math.pi, arm.n_joints))
             if len(arm.slots) > catalog.max_modules or np.any(np.abs(goal) > 3):
                 continue
-            screen = prefix_screen(Task.single(Goal(tuple(float(v) for v in goal))), catalog.max_modules)
+            screen = prefix_screen(Task.single(Goal(tuple(float(v) for v in goal))), catalog, catalog.max_modules)
             for k in range(1, len(arm.slots) + 1):
                 assert not screen(Arrangement(catalog, arm.slots[:k])), (name, arm.names, k)
             tested += 1
     catalog = load_catalog("hebi-x")
     assert slot_reach_m(catalog) == pytest.approx(0.75 + 0.04)  # the continuous link at its longest
-    far = prefix_screen(Task.single(Goal((0.0, 0.0, 1.5))), catalog.max_modules)
+    far = prefix_screen(Task.single(Goal((0.0, 0.0, 1.5))), catalog, catalog.max_modules)
     assert far(Arrangement.from_names(catalog, ["X5-1", "gripper"]))
     assert not far(Arrangement.from_names(catalog, ["X5-1"]))
 
