@@ -331,9 +331,10 @@ def td_target(online: Any, target_net: Any, reward: torch.Tensor, next_obs: Any,
 
 def replay_fields(slots: int, n_actions: int) -> dict[str, tuple[tuple[int, ...], Any]]:
     """The replay buffer's fields: one-hot arrangements before and after, the condition, action, reward,
-    done, the next state's mask."""
+    done, the next state's mask. The one-hot codes are kept as booleans (exactly their 0/1 values, a quarter
+    of float32's bytes: a checkpoint of a 3,500-episode run is 36 MB, not 81) and sampled as float32."""
     width = slots * n_actions
-    return {"codes": ((width,), np.float32), "next_codes": ((width,), np.float32),
+    return {"codes": ((width,), np.bool_), "next_codes": ((width,), np.bool_),
             "weights": ((WEIGHT_FEATURES,), np.float32), "goals": ((MAX_GOALS, GOAL_FEATURES), np.float32),
             "task": ((TASK_FEATURES,), np.float32), "action": ((), np.int64), "reward": ((), np.float32),
             "done": ((), np.float32), "next_mask": ((n_actions,), np.bool_)}
@@ -363,16 +364,18 @@ class _Learner:
 
     def update(self) -> None:
         cfg = self.config
-        batch = {k: torch.from_numpy(v) for k, v in self.buffer.sample(cfg.batch_size).items()}
+        sample = self.buffer.sample(cfg.batch_size)
+        batch = {k: torch.from_numpy(v) for k, v in sample.items()}
+        codes, next_codes = (torch.from_numpy(sample[k].astype(np.float32)) for k in ("codes", "next_codes"))
         condition = self.q_net.condition(batch["weights"], batch["goals"], batch["task"])
         with torch.no_grad():
             target_condition = self.target_net.condition(batch["weights"], batch["goals"], batch["task"])
             detached = condition.detach()
         target = td_target(lambda c: self.q_net.from_condition(c, detached),
                            lambda c: self.target_net.from_condition(c, target_condition),
-                           batch["reward"], batch["next_codes"], batch["done"], batch["next_mask"],
+                           batch["reward"], next_codes, batch["done"], batch["next_mask"],
                            gamma=cfg.gamma, double=cfg.double_dqn)
-        q = self.q_net.from_condition(batch["codes"], condition).gather(1, batch["action"].unsqueeze(1)).squeeze(1)
+        q = self.q_net.from_condition(codes, condition).gather(1, batch["action"].unsqueeze(1)).squeeze(1)
         loss = nn.functional.smooth_l1_loss(q, target)
         self.optimizer.zero_grad()
         loss.backward()

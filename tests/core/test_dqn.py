@@ -17,7 +17,7 @@ from armforge.errors import ConfigError
 from armforge.goal import Goal
 from armforge.objective import Weights
 from armforge.reach import ReachCache, ReachChecker, evaluate
-from armforge.rl.artifacts import load_checkpoint, load_policy
+from armforge.rl.artifacts import CHECKPOINT_NAME, load_checkpoint, load_policy, save_checkpoint
 from armforge.rl.configs import DQNConfig
 from armforge.rl.dqn import DQNPolicy, td_target, train_dqn
 from armforge.rl.training import Progress
@@ -147,6 +147,24 @@ def test_resume_continues_exactly(tmp_path: Path) -> None:
     assert [e["episode"] for e in lines] == list(range(1, 51))
     straight_lines = [json.loads(x) for x in straight.metrics_path.read_text().splitlines() if '"return"' in x]
     assert [e["return"] for e in lines] == [e["return"] for e in straight_lines]
+
+
+def test_replay_keeps_codes_as_booleans_and_resumes_from_float_checkpoints(tmp_path: Path) -> None:
+    """The one-hot codes are stored as booleans (a quarter of the checkpoint's bytes); a checkpoint written
+    before, with float32 codes, resumes to the same weights."""
+    straight = _train(tmp_path / "straight", 50, seed=5)
+    _train(tmp_path / "split", 25, seed=5)
+    path = tmp_path / "split" / CHECKPOINT_NAME
+    state = load_checkpoint(path)
+    data = state["buffer"]["data"]
+    assert data["codes"].dtype == np.bool_ and data["next_codes"].dtype == np.bool_
+    assert data["next_codes"].any(axis=1).all()  # a state after a step holds at least one module
+    for key in ("codes", "next_codes"):
+        data[key] = data[key].astype(np.float32)  # what an older trainer wrote
+    save_checkpoint(path, state)
+    resumed = _train(tmp_path / "split", 50, seed=5, resume=True)
+    a, b = _weights(straight.policy_path), _weights(resumed.policy_path)
+    assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_resume_refuses_a_different_run(tmp_path: Path) -> None:
