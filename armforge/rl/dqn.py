@@ -57,7 +57,8 @@ from armforge.rl.artifacts import (
 from armforge.rl.configs import DQNConfig, make_config
 from armforge.rl.envs.conditioning import TaskReachSource
 from armforge.rl.envs.modular import VALIDATION_GOALS_M, ModularArmEnv, encode, valid_actions
-from armforge.rl.networks import ConditionedQNet, FlatAdam
+from armforge.rl.networks import ConditionedQNet
+from armforge.rl.optim import FlatAdam
 from armforge.rl.reach_process import reach_source
 from armforge.rl.rollout import Screen, greedy_rollout
 from armforge.rl.tasks import (

@@ -50,6 +50,7 @@ from armforge.rl.dqn import masked
 from armforge.rl.envs.hybrid import SLOT_VARIABLES, HybridArmEnv, clip_link_values, encode_variables, hybrid_mask
 from armforge.rl.envs.link_design import continuous_link
 from armforge.rl.envs.modular import VALIDATION_GOALS_M, encode
+from armforge.rl.optim import adam, load_adam_state
 from armforge.rl.replay import ReplayBuffer, Step, hindsight_goal
 from armforge.rl.rollout import Screen, greedy_rollout
 from armforge.rl.sac import (
@@ -57,11 +58,8 @@ from armforge.rl.sac import (
     Inputs,
     SACLearner,
     VariableEncoder,
-    adam,
     check_resumable,
-    load_optimizer_state,
     mlp,
-    optimizer_state,
     seeded_torch,
     single_thread,
     to_bounds,
@@ -296,13 +294,13 @@ class _Learner:
 
     def state(self) -> dict[str, Any]:
         return {"q_net": self.q_net.state_dict(), "q_target": self.q_target.state_dict(),
-                "q_opt": optimizer_state(self.q_opt), "sac": self.sac.state(), "buffer": self.buffer.state(),
+                "q_opt": self.q_opt.state_dict(), "sac": self.sac.state(), "buffer": self.buffer.state(),
                 "gradient_steps": self.gradient_steps, "losses": dict(self.losses)}
 
     def load(self, state: dict[str, Any]) -> None:
         self.q_net.load_state_dict(state["q_net"])
         self.q_target.load_state_dict(state["q_target"])
-        load_optimizer_state(self.q_opt, state["q_opt"])
+        load_adam_state(self.q_opt, state["q_opt"])
         self.sac.load(state["sac"])
         self.buffer.load_state(state["buffer"])
         self.gradient_steps = int(state["gradient_steps"])

@@ -14,9 +14,7 @@ task (B, TASK_FEATURES), arrangements one-hot (B, slots * n_modules).
 
 from __future__ import annotations
 
-import math
-from collections.abc import Iterator, Sequence
-from typing import Any
+from collections.abc import Sequence
 
 import torch
 from torch import nn
@@ -93,67 +91,3 @@ class ConditionedQNet(nn.Module):
     def forward(self, arrangement: torch.Tensor, weights: torch.Tensor, goals: torch.Tensor,
                 task: torch.Tensor) -> torch.Tensor:
         return self.from_condition(arrangement, self.condition(weights, goals, task))
-
-
-class FlatAdam:
-    """Adam (torch.optim.Adam's update, no weight decay) over parameters that live in ONE flat tensor,
-    with the gradient-norm clip of `clip_grad_norm_`: a step is a dozen tensor operations, not a dozen per
-    parameter (on these small networks each operation's overhead, not its arithmetic, is the cost).
-
-    Construction moves the parameters' data into the flat tensor (each parameter becomes a view of it), so
-    load_state_dict / copying into the module keeps working.
-    """
-
-    def __init__(self, parameters: Sequence[nn.Parameter] | Iterator[nn.Parameter], *, lr: float,
-                 betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> None:
-        self.params = list(parameters)
-        self.lr, self.betas, self.eps = lr, betas, eps
-        total = sum(p.numel() for p in self.params)
-        self.flat = torch.zeros(total)
-        offset = 0
-        with torch.no_grad():
-            for p in self.params:
-                n = p.numel()
-                self.flat[offset:offset + n].copy_(p.data.reshape(-1))
-                p.data = self.flat[offset:offset + n].view_as(p)
-                offset += n
-        self.exp_avg = torch.zeros(total)
-        self.exp_avg_sq = torch.zeros(total)
-        self._grad = torch.zeros(total)
-        self._denom = torch.zeros(total)
-        """Work tensors the size of the parameters, written in place every step: a fresh tensor of this size
-        is a fresh allocation (page faults, measured ~4x the cost of its sqrt), the same arithmetic either way."""
-        self.steps = 0
-
-    def zero_grad(self) -> None:
-        for p in self.params:
-            p.grad = None
-
-    def step(self, max_grad_norm: float | None = None) -> None:
-        """One Adam step on the current gradients (missing ones count as 0), clipped to `max_grad_norm`."""
-        with torch.no_grad():
-            grad = torch.cat([p.grad.reshape(-1) if p.grad is not None else torch.zeros(p.numel())
-                              for p in self.params], out=self._grad)
-            if max_grad_norm is not None:
-                grad.mul_((max_grad_norm / (grad.norm() + 1e-6)).clamp(max=1.0))
-            beta1, beta2 = self.betas
-            self.steps += 1
-            self.exp_avg.lerp_(grad, 1.0 - beta1)
-            self.exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1.0 - beta2)
-            step_size = self.lr / (1.0 - beta1 ** self.steps)
-            denom = torch.sqrt(self.exp_avg_sq, out=self._denom).div_(math.sqrt(1.0 - beta2 ** self.steps))
-            self.flat.addcdiv_(self.exp_avg, denom.add_(self.eps), value=-step_size)
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"exp_avg": self.exp_avg.clone(), "exp_avg_sq": self.exp_avg_sq.clone(), "steps": self.steps}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.exp_avg.copy_(state["exp_avg"])
-        self.exp_avg_sq.copy_(state["exp_avg_sq"])
-        self.steps = int(state["steps"])
-
-
-def polyak(target: torch.Tensor, online: torch.Tensor, tau: float) -> None:
-    """target <- (1 - tau) * target + tau * online, on flat parameter tensors (one operation)."""
-    with torch.no_grad():
-        target.lerp_(online, tau)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -39,6 +39,7 @@ from armforge.rl.artifacts import (
 )
 from armforge.rl.configs import SACConfig, make_config
 from armforge.rl.envs.link_design import LinkDesignEnv
+from armforge.rl.optim import adam, load_adam_state
 from armforge.rl.replay import ReplayBuffer
 from armforge.rl.training import METRICS_NAME, Callback, MetricsLog, Progress, RecentStats, Timer, TrainResult
 
@@ -158,13 +159,6 @@ def polyak_update(target: nn.Module, online: nn.Module, tau: float) -> None:
         torch._foreach_add_(targets, onlines, alpha=tau)
 
 
-def adam(parameters: Iterable[torch.Tensor], *, lr: float) -> torch.optim.Adam:
-    """torch's Adam over `parameters`, stepping all of them in each tensor operation (foreach): the same
-    arithmetic per element as its default loop over parameters, without a dozen Python-level operations per
-    parameter (which, not the arithmetic, is what a step of these small networks costs)."""
-    return torch.optim.Adam(parameters, lr=lr, foreach=True)
-
-
 @contextlib.contextmanager
 def single_thread() -> Iterator[None]:
     """Run a block with one torch thread: on a small shared CPU, tiny networks run ~6x faster (measured)."""
@@ -260,8 +254,8 @@ class SACLearner:
         """Everything needed to resume exactly: networks, optimisers, temperature."""
         return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
                 "critic_target": self.critic_target.state_dict(), "log_alpha": self.log_alpha.detach().clone(),
-                "actor_opt": optimizer_state(self.actor_opt), "critic_opt": optimizer_state(self.critic_opt),
-                "alpha_opt": optimizer_state(self.alpha_opt)}
+                "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+                "alpha_opt": self.alpha_opt.state_dict()}
 
     def load(self, state: Mapping[str, Any]) -> None:
         self.actor.load_state_dict(state["actor"])
@@ -269,19 +263,9 @@ class SACLearner:
         self.critic_target.load_state_dict(state["critic_target"])
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
-        load_optimizer_state(self.actor_opt, state["actor_opt"])
-        load_optimizer_state(self.critic_opt, state["critic_opt"])
-        load_optimizer_state(self.alpha_opt, state["alpha_opt"])
-
-
-def optimizer_state(opt: torch.optim.Optimizer) -> dict[str, Any]:
-    """An optimiser's state_dict with its integer keys kept as a list (checkpoints stringify dict keys)."""
-    sd = opt.state_dict()
-    return {"state": [[int(k), v] for k, v in sd["state"].items()], "param_groups": sd["param_groups"]}
-
-
-def load_optimizer_state(opt: torch.optim.Optimizer, state: Mapping[str, Any]) -> None:
-    opt.load_state_dict({"state": {int(k): v for k, v in state["state"]}, "param_groups": state["param_groups"]})
+        load_adam_state(self.actor_opt, state["actor_opt"])
+        load_adam_state(self.critic_opt, state["critic_opt"])
+        load_adam_state(self.alpha_opt, state["alpha_opt"])
 
 
 # --- training on the relaxed problem -------------------------------------------------------------------

@@ -1,0 +1,58 @@
+"""FlatAdam: torch.optim.Adam's arithmetic on one flat tensor, and checkpoints written by torch's Adam."""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+from torch import nn
+
+from armforge.rl.optim import adam, load_adam_state
+
+
+def _net(seed: int) -> nn.Module:
+    torch.manual_seed(seed)
+    return nn.Sequential(nn.Linear(7, 33), nn.ReLU(), nn.Linear(33, 5), nn.ReLU(), nn.Linear(5, 1))
+
+
+def _step(net: nn.Module, opt: object, x: torch.Tensor) -> None:
+    opt.zero_grad()  # type: ignore[attr-defined]
+    loss = (net(x) ** 2).mean() + net(x).sum() * 0.1
+    loss.backward()
+    opt.step()  # type: ignore[attr-defined]
+
+
+def test_flat_adam_steps_exactly_as_torch_adam() -> None:
+    ours, theirs = _net(0), _net(0)
+    flat = adam(ours.parameters(), lr=1e-3)
+    reference = torch.optim.Adam(theirs.parameters(), lr=1e-3, foreach=True)
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(50):
+        x = torch.randn(16, 7, generator=gen)
+        _step(ours, flat, x)
+        _step(theirs, reference, x)
+    assert all(torch.equal(a, b) for a, b in zip(ours.state_dict().values(), theirs.state_dict().values(), strict=True))
+    assert not torch.equal(ours[0].weight, _net(0)[0].weight)  # it did move
+
+
+def test_a_checkpoint_of_torch_adam_resumes_exactly() -> None:
+    """Hybrid and SAC checkpoints written before FlatAdam hold torch's Adam state; they resume to the same steps."""
+    theirs = _net(2)
+    reference = torch.optim.Adam(theirs.parameters(), lr=1e-3, foreach=True)
+    gen = torch.Generator().manual_seed(3)
+    batches = [torch.randn(16, 7, generator=gen) for _ in range(20)]
+    for x in batches[:10]:
+        _step(theirs, reference, x)
+    sd = reference.state_dict()
+    saved = {"state": [[int(k), v] for k, v in sd["state"].items()], "param_groups": sd["param_groups"]}
+    ours = copy.deepcopy(theirs)
+    flat = adam(ours.parameters(), lr=1e-3)
+    load_adam_state(flat, saved)
+    assert flat.steps == 10
+    for x in batches[10:]:
+        _step(ours, flat, x)
+        _step(theirs, reference, x)
+    assert all(torch.equal(a, b) for a, b in zip(ours.state_dict().values(), theirs.state_dict().values(), strict=True))
+    restored = adam(copy.deepcopy(ours).parameters(), lr=1e-3)
+    load_adam_state(restored, flat.state_dict())  # its own format round-trips
+    assert restored.steps == 20 and torch.equal(restored.exp_avg, flat.exp_avg)
