@@ -583,7 +583,10 @@ class _Run:
     def _resume(self) -> None:
         """Continue from the run's checkpoint, which this run's settings must have written."""
         state = load_checkpoint(self.checkpoint_path)
-        if state.get("algorithm") != ALGORITHM or _saved_config(state) != _config_json(self.config) \
+        saved = _saved_config(state)
+        if isinstance(saved, dict):  # a field added since was off (its default) in the run that wrote it
+            saved = _config_json(DQNConfig()) | saved
+        if state.get("algorithm") != ALGORITHM or saved != _config_json(self.config) \
                 or state.get("catalog_sha256") != self.cat.sha256 or state.get("seed") != self.seed:
             raise ConfigError(f"cannot resume: {self.checkpoint_path} was written by a different run "
                               "(algorithm, catalog, seed or hyperparameters differ)")

@@ -151,7 +151,7 @@ def test_resume_continues_exactly(tmp_path: Path) -> None:
 
 def test_replay_keeps_codes_as_booleans_and_resumes_from_float_checkpoints(tmp_path: Path) -> None:
     """The one-hot codes are stored as booleans (a quarter of the checkpoint's bytes); a checkpoint written
-    before, with float32 codes, resumes to the same weights."""
+    before, with float32 codes and without the fields added since, resumes to the same weights."""
     straight = _train(tmp_path / "straight", 50, seed=5)
     _train(tmp_path / "split", 25, seed=5)
     path = tmp_path / "split" / CHECKPOINT_NAME
@@ -161,6 +161,9 @@ def test_replay_keeps_codes_as_booleans_and_resumes_from_float_checkpoints(tmp_p
     assert data["next_codes"].any(axis=1).all()  # a state after a step holds at least one module
     for key in ("codes", "next_codes"):
         data[key] = data[key].astype(np.float32)  # what an older trainer wrote
+    config = json.loads(state["config"])
+    del config["select_goals"], config["select_every"]  # fields it did not have yet (their defaults: off)
+    state["config"] = json.dumps(config)
     save_checkpoint(path, state)
     resumed = _train(tmp_path / "split", 50, seed=5, resume=True)
     a, b = _weights(straight.policy_path), _weights(resumed.policy_path)
