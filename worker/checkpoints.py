@@ -7,7 +7,8 @@ callback notices the new file and copies it into the `artifacts` table (throttle
 by the job's lease; the previous copy is deleted. A delivery that resumes the job, on any machine,
 first restores that copy (sha256-verified) into its own folder, unless that folder holds a newer
 checkpoint by this machine's own note (each new checkpoint gets a note of its episode beside it:
-copies are throttled, so the machine that wrote one can be ahead of the store). When the job ends
+copies are throttled, so the machine that wrote one can be ahead of the store), or, for a file written
+just before its worker died and never noted, by the episode the checkpoint records. When the job ends
 the copy is deleted.
 
 Why the database and not a shared folder: it needs no shared volume (the database is already
@@ -48,15 +49,31 @@ def _note_path(path: Path) -> Path:
 
 
 def local_episode(path: Path) -> int | None:
-    """The episode of the checkpoint at `path` as this machine's worker noted it, or None when the note
-    is missing or is about another file (the checkpoint was replaced after the note was written)."""
+    """The episode of the checkpoint at `path` as this machine's worker noted it; when the note is missing
+    or is about another file, the episode the checkpoint records itself (a worker killed after the trainer
+    replaced the file but before its callback noted the new one: the file is whole, writes are atomic);
+    None when there is no readable checkpoint."""
     try:
         note = json.loads(_note_path(path).read_text())
         if tuple(note["signature"]) == _signature(path):
             return int(note["episode"])
     except (OSError, ValueError, KeyError, TypeError):
         pass
-    return None
+    return _recorded_episode(path)
+
+
+def _recorded_episode(path: Path) -> int | None:
+    """The "episode" a trainer's checkpoint holds (every trainer writes it), or None."""
+    if not path.is_file():
+        return None
+    from armforge.errors import ArmforgeError
+    from armforge.rl.artifacts import load_checkpoint
+
+    try:
+        episode = load_checkpoint(path).get("episode")
+    except (ArmforgeError, OSError, ValueError):
+        return None
+    return episode if isinstance(episode, int) and not isinstance(episode, bool) else None
 
 
 def _note(path: Path, signature: Signature, episode: int) -> None:
