@@ -41,7 +41,7 @@ from armforge.arrangement import Arrangement, Slot
 from armforge.catalog import Catalog, load_catalog
 from armforge.errors import ConfigError, PolicyError
 from armforge.goal import Goal
-from armforge.objective import DEFAULT_WEIGHTS, Weights
+from armforge.objective import DEFAULT_WEIGHTS, Weights, objective
 from armforge.reach.bounds import prefix_screen
 from armforge.rl.artifacts import (
     CHECKPOINT_NAME,
@@ -366,17 +366,18 @@ class _Learner:
     def update(self) -> None:
         cfg = self.config
         sample = self.buffer.sample(cfg.batch_size)
+        for key in ("codes", "next_codes"):  # stored as booleans (replay_fields)
+            sample[key] = sample[key].astype(np.float32)
         batch = {k: torch.from_numpy(v) for k, v in sample.items()}
-        codes, next_codes = (torch.from_numpy(sample[k].astype(np.float32)) for k in ("codes", "next_codes"))
         condition = self.q_net.condition(batch["weights"], batch["goals"], batch["task"])
         with torch.no_grad():
             target_condition = self.target_net.condition(batch["weights"], batch["goals"], batch["task"])
             detached = condition.detach()
         target = td_target(lambda c: self.q_net.from_condition(c, detached),
                            lambda c: self.target_net.from_condition(c, target_condition),
-                           batch["reward"], next_codes, batch["done"], batch["next_mask"],
+                           batch["reward"], batch["next_codes"], batch["done"], batch["next_mask"],
                            gamma=cfg.gamma, double=cfg.double_dqn)
-        q = self.q_net.from_condition(codes, condition).gather(1, batch["action"].unsqueeze(1)).squeeze(1)
+        q = self.q_net.from_condition(batch["codes"], condition).gather(1, batch["action"].unsqueeze(1)).squeeze(1)
         loss = nn.functional.smooth_l1_loss(q, target)
         self.optimizer.zero_grad()
         loss.backward()
@@ -470,8 +471,7 @@ def greedy_score(policy: DQNPolicy, reach: TaskReachSource, goals: Sequence[Sequ
             reached = arm.is_complete and reach.reached(arm, task.goals[0])
             hits += bool(reached)
             if weights == DEFAULT_WEIGHTS:
-                default_objectives.append((1.0 if reached else 0.0) - weights.cost(arm)
-                                          - (0.0 if arm.is_complete else 1.0))
+                default_objectives.append(objective(reached, arm, weights) - (0.0 if arm.is_complete else 1.0))
         per_weights.append(hits / len(goals))
     return {"success": float(np.mean(per_weights)), "per_weights": per_weights,
             "objective_default": float(np.mean(default_objectives))}

@@ -50,7 +50,7 @@ from armforge.rl.dqn import masked
 from armforge.rl.envs.hybrid import SLOT_VARIABLES, HybridArmEnv, clip_link_values, encode_variables, hybrid_mask
 from armforge.rl.envs.link_design import continuous_link
 from armforge.rl.envs.modular import VALIDATION_GOALS_M, encode
-from armforge.rl.optim import adam, load_adam_state
+from armforge.rl.optim import FlatAdam, load_adam_state
 from armforge.rl.replay import ReplayBuffer, Step, hindsight_goal
 from armforge.rl.rollout import Screen, greedy_rollout
 from armforge.rl.sac import (
@@ -242,7 +242,7 @@ class _Learner:
         self.q_target, _ = new_networks(cfg, layout, seed)
         self.q_target.load_state_dict(self.q_net.state_dict())
         self.q_target.requires_grad_(False)
-        self.q_opt = adam(self.q_net.parameters(), lr=cfg.dqn_lr)
+        self.q_opt = FlatAdam(self.q_net.parameters(), lr=cfg.dqn_lr)
         n = layout.n_modules
         fields: dict[str, tuple[tuple[int, ...], Any]] = {
             "state": ((layout.state_dim,), np.float32), "goal": ((3,), np.float32), "action": ((), np.int64),

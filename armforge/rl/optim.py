@@ -9,11 +9,10 @@ same tensors with it as with torch's Adam (foreach), and the DQN has used it sin
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import torch
-from torch import nn
 
 
 class FlatAdam:
@@ -25,7 +24,7 @@ class FlatAdam:
     load_state_dict / copying into the module keeps working.
     """
 
-    def __init__(self, parameters: Sequence[nn.Parameter] | Iterator[nn.Parameter], *, lr: float,
+    def __init__(self, parameters: Iterable[torch.Tensor], *, lr: float,
                  betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> None:
         self.params = list(parameters)
         self.lr, self.betas, self.eps = lr, betas, eps
@@ -72,12 +71,6 @@ class FlatAdam:
         self.exp_avg.copy_(state["exp_avg"])
         self.exp_avg_sq.copy_(state["exp_avg_sq"])
         self.steps = int(state["steps"])
-
-
-def adam(parameters: Iterable[nn.Parameter] | Iterable[torch.Tensor], *, lr: float) -> FlatAdam:
-    """The Adam of the SAC and hybrid learners (no gradient clip inside: the hybrid clips with
-    `clip_grad_norm_` before stepping, as it did with torch's Adam)."""
-    return FlatAdam(list(parameters), lr=lr)  # type: ignore[arg-type]
 
 
 def load_adam_state(opt: FlatAdam, state: Mapping[str, Any]) -> None:

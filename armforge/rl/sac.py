@@ -39,7 +39,7 @@ from armforge.rl.artifacts import (
 )
 from armforge.rl.configs import SACConfig, make_config
 from armforge.rl.envs.link_design import LinkDesignEnv
-from armforge.rl.optim import adam, load_adam_state
+from armforge.rl.optim import FlatAdam, load_adam_state
 from armforge.rl.replay import ReplayBuffer
 from armforge.rl.training import METRICS_NAME, Callback, MetricsLog, Progress, RecentStats, Timer, TrainResult
 
@@ -210,9 +210,9 @@ class SACLearner:
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.initial_alpha), requires_grad=True)
         self.target_entropy = cfg.target_entropy_per_dim * action_dim
-        self.actor_opt = adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.critic_opt = adam(self.critic.parameters(), lr=cfg.critic_lr)
-        self.alpha_opt = adam([self.log_alpha], lr=cfg.alpha_lr)
+        self.actor_opt = FlatAdam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.critic_opt = FlatAdam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.alpha_opt = FlatAdam([self.log_alpha], lr=cfg.alpha_lr)
 
     @property
     def alpha(self) -> float:

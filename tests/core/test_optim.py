@@ -7,7 +7,7 @@ import copy
 import torch
 from torch import nn
 
-from armforge.rl.optim import adam, load_adam_state
+from armforge.rl.optim import FlatAdam, load_adam_state
 
 
 def _net(seed: int) -> nn.Module:
@@ -24,7 +24,7 @@ def _step(net: nn.Module, opt: object, x: torch.Tensor) -> None:
 
 def test_flat_adam_steps_exactly_as_torch_adam() -> None:
     ours, theirs = _net(0), _net(0)
-    flat = adam(ours.parameters(), lr=1e-3)
+    flat = FlatAdam(ours.parameters(), lr=1e-3)
     reference = torch.optim.Adam(theirs.parameters(), lr=1e-3, foreach=True)
     gen = torch.Generator().manual_seed(1)
     for _ in range(50):
@@ -46,13 +46,13 @@ def test_a_checkpoint_of_torch_adam_resumes_exactly() -> None:
     sd = reference.state_dict()
     saved = {"state": [[int(k), v] for k, v in sd["state"].items()], "param_groups": sd["param_groups"]}
     ours = copy.deepcopy(theirs)
-    flat = adam(ours.parameters(), lr=1e-3)
+    flat = FlatAdam(ours.parameters(), lr=1e-3)
     load_adam_state(flat, saved)
     assert flat.steps == 10
     for x in batches[10:]:
         _step(ours, flat, x)
         _step(theirs, reference, x)
     assert all(torch.equal(a, b) for a, b in zip(ours.state_dict().values(), theirs.state_dict().values(), strict=True))
-    restored = adam(copy.deepcopy(ours).parameters(), lr=1e-3)
+    restored = FlatAdam(copy.deepcopy(ours).parameters(), lr=1e-3)
     load_adam_state(restored, flat.state_dict())  # its own format round-trips
     assert restored.steps == 20 and torch.equal(restored.exp_avg, flat.exp_avg)
