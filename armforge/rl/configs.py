@@ -407,6 +407,23 @@ class _HybridFields:
     """IK + reset rounds per start during training."""
     stats_window: Annotated[int, at_least(1)] = 100
     """Episodes over which Progress reports mean reward and success rate."""
+    azimuth_invariant: bool = False
+    """The networks read each goal turned about the base's vertical axis onto the x axis, as (horizontal
+    distance, 0, height) (`armforge.rl.hybrid.canonical_goals`). An arm whose first module is an actuator at the
+    base turns a full circle there (its joint range is 2 pi), so it reaches a goal exactly when it reaches the
+    goal turned about that axis: one goal position stands for a whole circle of them."""
+    demo_share: Annotated[float, SHARE] = 0.0
+    """Share of the episodes after `random_episodes` that play a demonstration instead of exploring: the
+    arm the catalog's default designer (the verified search, `armforge.designers.facade.design`) builds for
+    the episode's goal and weights, its links as fitted, stepped through the environment like any other
+    episode (its rewards are the environment's). 0: none."""
+    demo_imitation: Annotated[float, between(0, 100)] = 0.0
+    """Weight of behaviour cloning in the SAC actor's loss (`armforge.rl.hybrid.link_imitation`): the squared
+    distance of its link from a demonstration's, over `demo_batch` demonstrated links drawn at each gradient
+    step. The critic alone shapes the actor too loosely for a fitted link: a two-joint arm reaches a goal only
+    with a link within about the tolerance of the fitted one. 0: off."""
+    demo_batch: Annotated[int, SAC_BATCH] = 64
+    """Demonstrated links per behaviour-cloning term (with `demo_imitation`)."""
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,8 @@ armforge.rl.configs.HybridConfig.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from armforge.arrangement import Arrangement
+from armforge.arrangement import Arrangement, Slot
 from armforge.catalog import Catalog, load_catalog
 from armforge.errors import PolicyError
 from armforge.goal import Goal
@@ -59,6 +60,7 @@ from armforge.rl.sac import (
     SACLearner,
     VariableEncoder,
     check_resumable,
+    from_bounds,
     mlp,
     seeded_torch,
     single_thread,
@@ -97,6 +99,8 @@ class Layout:
     link_index: int
     conditioned: bool = False
     """Whether the context also holds the weights' features (a policy trained with `sample_weights`)."""
+    azimuth_invariant: bool = False
+    """Whether the networks read goals turned onto the x axis (`canonical_goals`; HybridConfig.azimuth_invariant)."""
 
     @property
     def weight_dim(self) -> int:
@@ -116,6 +120,8 @@ class Layout:
         weights' features (B, weight_dim) (arrays or tensors)."""
         s = torch.as_tensor(state, dtype=torch.float32).reshape(-1, self.state_dim)
         g = torch.as_tensor(goal, dtype=torch.float32).reshape(-1, 3)
+        if self.azimuth_invariant:
+            g = canonical_goals(g)
         width = self.max_modules * self.n_modules
         onehot = s[:, :width]
         variables = s[:, width:].reshape(-1, self.max_modules, SLOT_VARIABLES)
@@ -124,6 +130,11 @@ class Layout:
         if self.weight_dim:
             parts.append(torch.as_tensor(weights, dtype=torch.float32).reshape(-1, self.weight_dim))
         return Inputs(torch.cat(parts, dim=1), variables, types)
+
+
+def canonical_goals(goals: torch.Tensor) -> torch.Tensor:
+    """Goals (B, 3) in m turned about the base's z axis onto the x axis: (hypot(x, y), 0, z)."""
+    return torch.stack([torch.hypot(goals[:, 0], goals[:, 1]), torch.zeros_like(goals[:, 0]), goals[:, 2]], dim=1)
 
 
 def new_networks(cfg: HybridConfig, layout: Layout, seed: int) -> tuple[HybridQNet, SACLearner]:
@@ -147,7 +158,7 @@ class HybridPolicy:
     """A trained hybrid designer bound to its catalog: `greedy(goal, weights) -> Arrangement`."""
 
     def __init__(self, q_net: HybridQNet, actor: Actor, catalog: Catalog, *, max_modules: int | None = None,
-                 weights: Weights | None = None, conditioned: bool = False) -> None:
+                 weights: Weights | None = None, conditioned: bool = False, azimuth_invariant: bool = False) -> None:
         self.q_net = q_net.eval()
         self.actor = actor.eval()
         self.catalog = catalog
@@ -158,7 +169,7 @@ class HybridPolicy:
         """The weights it designs for: a conditioned policy's are set per design (`for_weights`); an older
         policy's are those it was trained for, whatever weights a design asks for."""
         link_index, link = continuous_link(catalog)
-        self.layout = Layout(self.max_modules, len(catalog), link_index, conditioned)
+        self.layout = Layout(self.max_modules, len(catalog), link_index, conditioned, azimuth_invariant)
         bounds = np.array(link.variable_bounds)
         self.low, self.high = bounds[:, 0], bounds[:, 1]
 
@@ -167,7 +178,7 @@ class HybridPolicy:
         if not self.conditioned or weights == self.weights:
             return self
         return HybridPolicy(self.q_net, self.actor, self.catalog, max_modules=self.max_modules, weights=weights,
-                            conditioned=True)
+                            conditioned=True, azimuth_invariant=self.layout.azimuth_invariant)
 
     def conditioned_on(self, task: Task, weights: Weights) -> HybridPolicy:
         """This policy for one design (`armforge.designers.facade.bind_designer`): for its weights; the task's
@@ -188,7 +199,7 @@ class HybridPolicy:
             raise PolicyError(f"{artifact.path}: hybrid hyperparameters do not match this armforge ({exc})") from None
         max_modules = int(meta.get("max_modules", catalog.max_modules))
         conditioned = "weights" in (meta.get("inputs") or [])
-        layout = Layout(max_modules, len(catalog), continuous_link(catalog)[0], conditioned)
+        layout = Layout(max_modules, len(catalog), continuous_link(catalog)[0], conditioned, cfg.azimuth_invariant)
         q_net, sac = new_networks(cfg, layout, 0)
         try:
             q_net.load_state_dict(artifact.state_dicts["q_net"])
@@ -198,6 +209,7 @@ class HybridPolicy:
                               f"({str(exc).splitlines()[0]})") from None
         w = meta.get("weights", {})
         return cls(q_net, sac.actor, catalog, max_modules=max_modules, conditioned=conditioned,
+                   azimuth_invariant=cfg.azimuth_invariant,
                    weights=DEFAULT_WEIGHTS if conditioned else Weights(float(w.get("joints", DEFAULT_WEIGHTS.joints)),
                                                                        float(w.get("mass", DEFAULT_WEIGHTS.mass))))
 
@@ -235,7 +247,8 @@ def _state_vector(catalog: Catalog, arrangement: Arrangement, max_modules: int) 
 class _Learner:
     """The DQN, its target, the SAC learner, and the shared replay; `update` is one joint step (H1-H5)."""
 
-    def __init__(self, cfg: HybridConfig, layout: Layout, seed: int, rng: np.random.Generator) -> None:
+    def __init__(self, cfg: HybridConfig, layout: Layout, seed: int, rng: np.random.Generator,
+                 twist_span: float = 2 * math.pi) -> None:
         self.cfg = cfg
         self.layout = layout
         self.q_net, self.sac = new_networks(cfg, layout, seed)
@@ -251,6 +264,12 @@ class _Learner:
         if layout.weight_dim:
             fields["weights"] = ((layout.weight_dim,), np.float32)
         self.buffer = ReplayBuffer(cfg.buffer_size, fields, rng)
+        self.demos: ReplayBuffer | None = None
+        """The demonstrations' links (state, goal, u, weights), the behaviour-cloning term's own batches."""
+        if cfg.demo_imitation > 0:
+            self.demos = ReplayBuffer(cfg.buffer_size, {k: fields[k] for k in ("state", "goal", "u", "weights")
+                                                        if k in fields}, rng)
+        self.twist_span = twist_span
         self.gradient_steps = 0
         self.losses = {"dqn_loss": 0.0, "critic_loss": 0.0, "actor_loss": 0.0, "alpha": self.sac.alpha}
 
@@ -285,8 +304,13 @@ class _Learner:
             self.losses["critic_loss"] = self.sac.update_critic(subset(x, is_link), batch["u"][is_link],
                                                                 target[is_link])                # H4
         if bool(link_valid.any()):
+            imitate = None
+            if self.demos is not None and len(self.demos):
+                shown = {k: torch.from_numpy(v) for k, v in self.demos.sample(cfg.demo_batch).items()}
+                imitate = link_imitation(self.layout.inputs(shown["state"], shown["goal"], shown.get("weights")),
+                                         shown["u"], cfg.demo_imitation, self.twist_span)
             self.losses["actor_loss"], self.losses["alpha"] = self.sac.update_actor(
-                subset(x, link_valid), generator)                                              # H5
+                subset(x, link_valid), generator, imitate)                                     # H5
         self.sac.update_targets()
         self.gradient_steps += 1
         if self.gradient_steps % cfg.target_update_every == 0:
@@ -295,6 +319,7 @@ class _Learner:
     def state(self) -> dict[str, Any]:
         return {"q_net": self.q_net.state_dict(), "q_target": self.q_target.state_dict(),
                 "q_opt": self.q_opt.state_dict(), "sac": self.sac.state(), "buffer": self.buffer.state(),
+                "demos": None if self.demos is None else self.demos.state(),
                 "gradient_steps": self.gradient_steps, "losses": dict(self.losses)}
 
     def load(self, state: dict[str, Any]) -> None:
@@ -303,8 +328,27 @@ class _Learner:
         load_adam_state(self.q_opt, state["q_opt"])
         self.sac.load(state["sac"])
         self.buffer.load_state(state["buffer"])
+        if self.demos is not None:
+            self.demos.load_state(state["demos"])
         self.gradient_steps = int(state["gradient_steps"])
         self.losses = {k: float(v) for k, v in state["losses"].items()}
+
+
+def link_imitation(states: Inputs, shown: torch.Tensor, weight: float,
+                   twist_span: float) -> Callable[[Actor], torch.Tensor]:
+    """The behaviour-cloning term of the actor's loss for demonstrated links: weight * the mean over them of the
+    squared distance of the actor's link u from the demonstration's, in u's units ([-1, 1] per variable), the
+    twist's by its angle (2 (1 - cos d) for an angle d between them, ~ d^2): a twist near 0 and one near 2 pi
+    are the same link, though their u lie at the two ends of [-1, 1]."""
+    half = twist_span / 2.0  # radians per unit of u
+
+    def term(actor: Actor) -> torch.Tensor:
+        u = actor.greedy(states)
+        extension = (u[:, 0] - shown[:, 0]).pow(2)
+        twist = 2.0 * (1.0 - torch.cos((u[:, 1] - shown[:, 1]) * half)) / half ** 2
+        return weight * (extension + twist).mean()
+
+    return term
 
 
 def _validate(policy: HybridPolicy, env: HybridArmEnv, weights: Weights) -> list[dict[str, Any]]:
@@ -319,6 +363,45 @@ def _validate(policy: HybridPolicy, env: HybridArmEnv, weights: Weights) -> list
                         "modules": arrangement.to_json()["modules"], "reached": bool(reached),
                         "objective": objective, "mass_kg": arrangement.mass_kg})
     return records
+
+
+# --- demonstrations -----------------------------------------------------------------------------------
+
+
+class Demonstrations:
+    """The catalog's default designer (`armforge.designers.facade.design`: the verified search) as a teacher:
+    `actions(goal, weights)` are the hybrid's actions (module, u in [-1, 1]^2) that build the arm it designs for
+    a goal, on the run's reach checker."""
+
+    def __init__(self, catalog: Catalog, checker: ReachChecker, layout: Layout) -> None:
+        self.catalog, self.checker, self.layout = catalog, checker, layout
+        bounds = np.array(continuous_link(catalog)[1].variable_bounds)
+        self.low, self.high = bounds[:, 0], bounds[:, 1]
+        self.designs = 0
+        self.designer: dict[str, Any] = {}
+        """The designer's name, mode and file sha256 (from its first design)."""
+
+    def actions(self, goal: np.ndarray, weights: Weights) -> list[tuple[int, np.ndarray]]:
+        from armforge.designers.facade import design  # the designers build on armforge.rl
+
+        made = design(Task.single(Goal.parse([float(v) for v in goal])), weights, checker=self.checker,
+                      catalog=self.catalog.name)
+        info = made.policy
+        self.designer = {"designer": info.name, "mode": info.mode, "sha256": info.sha256}
+        self.designs += 1
+        arm, link = made.evaluation.arrangement, self.layout.link_index
+        slots = [Slot(link, module.link_extension_twist(slot.values)) if module.group == "link" else slot
+                 for module, slot in zip(arm.modules, arm.slots, strict=True)]  # a preset: the link at its values
+        return [(s.index, from_bounds(np.array(s.values), self.low, self.high) if s.index == link else np.zeros(2))
+                for s in slots]
+
+    def metadata(self) -> dict[str, Any]:
+        return {**self.designer, "designs": self.designs}
+
+    def restore(self, metadata: dict[str, Any]) -> None:
+        """Continue the counts of `metadata` (a checkpoint's)."""
+        self.designs = int(metadata["designs"])
+        self.designer = {k: v for k, v in metadata.items() if k != "designs"}
 
 
 # --- training -----------------------------------------------------------------------------------------
@@ -349,11 +432,13 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
     env = HybridArmEnv(cat, weights=weights, checker=checker, tolerance_m=cfg.tolerance_m, goal=goal)
     env.reset(seed=seed)
     conditioned = cfg.sample_weights
-    layout = Layout(env.max_modules, env.n_modules, env.link_index, conditioned)
+    layout = Layout(env.max_modules, env.n_modules, env.link_index, conditioned, cfg.azimuth_invariant)
     bound, weight_mix = cost_bound(cat, env.max_modules), WeightMix()
-    learner = _Learner(cfg, layout, seed, rng)
+    twist_low, twist_high = continuous_link(cat)[1].variable_bounds[1]
+    learner = _Learner(cfg, layout, seed, rng, twist_high - twist_low)
     policy = HybridPolicy(learner.q_net, learner.sac.actor, cat, max_modules=env.max_modules, weights=weights,
-                          conditioned=conditioned)
+                          conditioned=conditioned, azimuth_invariant=cfg.azimuth_invariant)
+    demonstrations = Demonstrations(cat, checker, layout) if cfg.demo_share > 0 else None
     stats = RecentStats(cfg.stats_window)
     out_dir.mkdir(parents=True, exist_ok=True)
     checkpoint_path, metrics_path = out_dir / CHECKPOINT_NAME, out_dir / METRICS_NAME
@@ -368,6 +453,8 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
         generator.set_state(state["torch_rng"])
         stats.load(state["stats"])
         episode, total_steps, validation = int(state["episode"]), int(state["total_steps"]), state["validation"]
+        if demonstrations is not None and state.get("demonstrations"):
+            demonstrations.restore(state["demonstrations"])
     metrics = MetricsLog(metrics_path, resume_from_episode=episode if resume else None)
 
     def checkpoint() -> None:
@@ -376,7 +463,8 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
             "algorithm": ALGORITHM, "config": asdict(cfg), "seed": seed, "catalog_sha256": cat.sha256,
             "episode": episode, "total_steps": total_steps, "learner": learner.state(),
             "rng": numpy_rng_state(rng), "env_rng": numpy_rng_state(env.np_random),
-            "torch_rng": generator.get_state(), "stats": stats.state(), "validation": validation})
+            "torch_rng": generator.get_state(), "stats": stats.state(), "validation": validation,
+            "demonstrations": None if demonstrations is None else demonstrations.metadata()})
 
     timer = Timer()
     stopped = False
@@ -389,6 +477,10 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
             features = weight_features(env.weights)
         obs, info = env.reset()
         temperature = cfg.temperature(episode)
+        demo: list[tuple[int, np.ndarray]] = []  # the actions of a demonstration, played from the front
+        if demonstrations is not None and episode >= cfg.random_episodes and rng.random() < cfg.demo_share:
+            demo = demonstrations.actions(env.goal, env.weights)
+        shown = bool(demo)  # a demonstration: its links also go to the behaviour-cloning batches
         steps: list[Step] = []
         infos: list[dict[str, Any]] = []
         us: list[np.ndarray] = []
@@ -397,7 +489,9 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
             mask = info["action_mask"]
             valid = np.flatnonzero(mask)
             x = layout.inputs(obs[:width], obs[width:], features)
-            if episode < cfg.random_episodes:
+            if demo:
+                k, u = demo.pop(0)
+            elif episode < cfg.random_episodes:
                 k = int(rng.choice(valid))
                 u = rng.uniform(-1.0, 1.0, 2)
             else:
@@ -413,6 +507,8 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
             learner.buffer.add(state=obs[:width], goal=obs[width:], action=k, u=u, reward=reward,
                                next_state=next_obs[:width], done=float(done), mask=mask,
                                next_mask=info["action_mask"], weights=features)
+            if shown and k == layout.link_index and learner.demos is not None:
+                learner.demos.add(state=obs[:width], goal=obs[width:], u=u, weights=features)
             steps.append(Step(obs[:width], k, info["step_penalty"], next_obs[:width], done, info["terminal"],
                               info["action_mask"]))
             infos.append(info)
@@ -435,6 +531,9 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
                     learner.buffer.add(state=step.state, goal=her_goal, action=step.action, u=extra[:2], reward=r,
                                        next_state=step.next_state, done=float(step.done),
                                        mask=extra[2:] > 0.5, next_mask=step.next_mask, weights=features)
+                    if shown and step.action == layout.link_index and learner.demos is not None:
+                        # the demonstrated arm reaches where it ended up: its link, exactly, for that goal
+                        learner.demos.add(state=step.state, goal=her_goal, u=extra[:2], weights=features)
         episode += 1
         timer.tick()
         stats.add(episode_return, success)
@@ -465,6 +564,7 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
                            episodes=episode, metrics=summary, command=command,
                            extra={"max_modules": env.max_modules, "tolerance_m": cfg.tolerance_m,
                                   "environment": "armforge/HybridArm-v0",
+                                  **({"demonstrations": demonstrations.metadata()} if demonstrations else {}),
                                   **({"inputs": CONDITIONED_INPUTS} if conditioned else {})})
     policy_path = save_policy(out_dir / POLICY_NAME, {"q_net": learner.q_net.state_dict(),
                                                       "actor": learner.sac.actor.state_dict()}, meta)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -233,11 +233,15 @@ class SACLearner:
         self.critic_opt.step()
         return float(loss.detach())
 
-    def update_actor(self, x: Inputs, generator: torch.Generator) -> tuple[float, float]:
-        """One step on E[alpha log pi - min Q] and one on the temperature; (actor loss, alpha)."""
+    def update_actor(self, x: Inputs, generator: torch.Generator,
+                     imitate: Callable[[Actor], torch.Tensor] | None = None) -> tuple[float, float]:
+        """One step on E[alpha log pi - min Q] and one on the temperature; (actor loss, alpha). `imitate`: a
+        term added to the actor's loss, of the actor (behaviour cloning, as TD3+BC adds it)."""
         u, log_prob = self.actor.sample(x, generator)
         alpha = self.log_alpha.exp().detach()
         actor_loss = (alpha * log_prob - self.critic.min_q(x, u)).mean()
+        if imitate is not None:
+            actor_loss = actor_loss + imitate(self.actor)
         self.actor_opt.zero_grad()
         actor_loss.backward()
         self.actor_opt.step()
@@ -443,7 +447,10 @@ def check_resumable(state: Mapping[str, Any], algorithm: str, cfg: Any, seed: in
     """ConfigError unless a checkpoint was written by the same algorithm, config and seed."""
     if state.get("algorithm") != algorithm:
         raise ConfigError(f"cannot resume: the checkpoint is from {state.get('algorithm')!r}, not {algorithm!r}")
-    if state.get("config") != _jsonish(asdict(cfg)) or int(state.get("seed", -1)) != seed:
+    saved = state.get("config")
+    if isinstance(saved, dict):  # a field added since was off (its default) in the run that wrote it
+        saved = _jsonish(asdict(type(cfg)())) | saved
+    if saved != _jsonish(asdict(cfg)) or int(state.get("seed", -1)) != seed:
         raise ConfigError("cannot resume: the checkpoint was written with other hyperparameters or seed")
 
 

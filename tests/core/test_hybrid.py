@@ -22,9 +22,13 @@ TINY = {"random_episodes": 10, "learning_starts": 32, "batch_size": 32, "validat
 GOAL = (0.25, 0.15, 0.2)
 
 
-def _run(tmp: Path, episodes: int, seed: int = 0, resume: bool = False) -> dict[str, dict[str, torch.Tensor]]:
+DEMOS = {"demo_share": 0.5, "demo_imitation": 10.0, "azimuth_invariant": True}
+
+
+def _run(tmp: Path, episodes: int, seed: int = 0, resume: bool = False,
+         extra: dict[str, object] | None = None) -> dict[str, dict[str, torch.Tensor]]:
     result = train("hybrid", catalog="hebi-x", episodes=episodes, seed=seed, weights=Weights(),
-                   hyperparameters=TINY, out_dir=tmp, resume=resume)
+                   hyperparameters={**TINY, **(extra or {})}, out_dir=tmp, resume=resume)
     return load_policy(result.policy_path).state_dicts
 
 
@@ -77,10 +81,11 @@ def test_training_is_deterministic_under_a_seed(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_resume_continues_exactly(tmp_path: Path) -> None:
-    straight = _run(tmp_path / "straight", 30)
-    _run(tmp_path / "split", 20)
-    resumed = _run(tmp_path / "split", 30, resume=True)
+@pytest.mark.parametrize("extra", [None, DEMOS], ids=["plain", "demonstrations"])
+def test_resume_continues_exactly(tmp_path: Path, extra: dict[str, object] | None) -> None:
+    straight = _run(tmp_path / "straight", 30, extra=extra)
+    _run(tmp_path / "split", 20, extra=extra)
+    resumed = _run(tmp_path / "split", 30, resume=True, extra=extra)
     for net in straight:
         for name in straight[net]:
             torch.testing.assert_close(straight[net][name], resumed[net][name], rtol=0, atol=0)
@@ -136,3 +141,72 @@ def test_a_hybrid_conditioned_on_the_weights_reads_them_and_older_ones_do_not(tm
     old = HybridPolicy.from_artifact(load_policy(plain.policy_path))
     assert "inputs" not in load_policy(plain.policy_path).metadata and not old.conditioned
     assert old.for_weights(Weights(1.0, 1.0)) is old
+
+
+def test_an_azimuth_invariant_hybrid_designs_the_same_arm_for_a_goal_turned_about_the_base(tmp_path: Path) -> None:
+    """With azimuth_invariant the networks read (horizontal distance, 0, height): a goal and the same goal turned
+    about the base's vertical axis get the same Q-values and links, and the artifact loads with the flag set.
+    Without it (the default) they differ."""
+    import math
+
+    from armforge.arrangement import Arrangement
+    from armforge.rl.hybrid import canonical_goals
+
+    turned = (0.25 * math.cos(2.0) - 0.15 * math.sin(2.0), 0.25 * math.sin(2.0) + 0.15 * math.cos(2.0), 0.2)
+    assert canonical_goals(torch.tensor([GOAL, turned])).numpy() == pytest.approx(
+        np.array([[math.hypot(0.25, 0.15), 0.0, 0.2]] * 2), abs=1e-6)
+    for flag in (True, False):
+        result = train("hybrid", catalog="hebi-x", episodes=3, seed=0, out_dir=tmp_path / str(flag),
+                       hyperparameters={**TINY, "azimuth_invariant": flag})
+        policy = HybridPolicy.from_artifact(load_policy(result.policy_path))
+        assert policy.layout.azimuth_invariant is flag
+        empty = Arrangement(policy.catalog, ())
+        (q, link), (q_turned, link_turned) = policy.q_values(empty, GOAL), policy.q_values(empty, turned)
+        same = np.allclose(q, q_turned, atol=1e-6) and np.allclose(link, link_turned, atol=1e-6)
+        assert same is flag
+
+
+def test_demonstrations_play_the_default_designer_s_arm_for_the_episode_s_goal(tmp_path: Path) -> None:
+    """With demo_share 1 every episode after the random ones builds the arm the default designer (the verified
+    search) designs for its goal, links as fitted; the artifact records which designer taught it."""
+    import json
+
+    from armforge.designers.facade import design as default_design
+
+    result = train("hybrid", catalog="hebi-x", episodes=4, seed=0, out_dir=tmp_path,
+                   hyperparameters={**TINY, "random_episodes": 2, "demo_share": 1.0})
+    meta = load_policy(result.policy_path).metadata
+    assert meta["demonstrations"]["designer"] == "hebi-x-dqn" and meta["demonstrations"]["designs"] == 2
+    episodes = [json.loads(x) for x in result.metrics_path.read_text().splitlines() if '"return"' in x]
+    for e in episodes[2:]:
+        taught = default_design(e["goal_m"]).evaluation.arrangement
+        # a link preset is played as the continuous link at the preset's values
+        assert [m["name"] for m in e["arrangement"]] == [
+            "X5-link" if m.group == "link" else m.name for m in taught.modules]
+        for built, module, slot in zip(e["arrangement"], taught.modules, taught.slots, strict=True):
+            if module.group == "link":
+                assert (built["extension_m"], built["twist_rad"]) == pytest.approx(
+                    module.link_extension_twist(slot.values), abs=1e-5)
+
+
+def test_link_imitation_measures_the_twist_by_its_angle() -> None:
+    """The behaviour-cloning term: zero at the demonstration, the extension's squared distance in u, and a twist
+    near 2 pi counted as close to one near 0 (the same link at the two ends of u's range)."""
+    import math
+
+    from armforge.rl.hybrid import link_imitation
+    from armforge.rl.sac import Inputs
+
+    class Fixed:  # an actor whose greedy link is given
+        def __init__(self, u: list[list[float]]) -> None:
+            self.u = torch.tensor(u)
+
+        def greedy(self, states: Inputs) -> torch.Tensor:
+            return self.u
+
+    states = Inputs(torch.zeros(1, 1), torch.zeros(1, 1, 1), torch.zeros(1, 1, 1))
+    term = link_imitation(states, torch.tensor([[0.2, 0.98]]), 10.0, 2 * math.pi)
+    assert float(term(Fixed([[0.2, 0.98]]))) == pytest.approx(0.0, abs=1e-9)
+    assert float(term(Fixed([[0.5, 0.98]]))) == pytest.approx(10 * 0.3 ** 2, rel=1e-5)
+    wrapped = float(term(Fixed([[0.2, -0.98]])))  # twist 0.02 pi against 1.98 pi: 0.04 pi apart
+    assert wrapped == pytest.approx(10 * 0.04 ** 2, rel=1e-2) and wrapped < float(term(Fixed([[0.2, 0.5]])))
