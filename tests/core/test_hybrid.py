@@ -210,3 +210,26 @@ def test_link_imitation_measures_the_twist_by_its_angle() -> None:
     assert float(term(Fixed([[0.5, 0.98]]))) == pytest.approx(10 * 0.3 ** 2, rel=1e-5)
     wrapped = float(term(Fixed([[0.2, -0.98]])))  # twist 0.02 pi against 1.98 pi: 0.04 pi apart
     assert wrapped == pytest.approx(10 * 0.04 ** 2, rel=1e-2) and wrapped < float(term(Fixed([[0.2, 0.5]])))
+
+
+@pytest.mark.slow
+def test_a_checkpoint_written_before_the_demonstration_fields_resumes(tmp_path: Path) -> None:
+    """A checkpoint whose config lacks fields added later with default-off values (azimuth_invariant and the
+    demonstration fields) resumes, and continues exactly; one with another value of such a field is refused."""
+    from armforge.rl.artifacts import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
+
+    straight = _run(tmp_path / "straight", 30)
+    _run(tmp_path / "split", 20)
+    path = tmp_path / "split" / CHECKPOINT_NAME
+    state = load_checkpoint(path)
+    for name in ("azimuth_invariant", "demo_share", "demo_imitation", "demo_batch"):
+        del state["config"][name]
+    save_checkpoint(path, state)
+    resumed = _run(tmp_path / "split", 30, resume=True)
+    for net in straight:
+        for name in straight[net]:
+            torch.testing.assert_close(straight[net][name], resumed[net][name], rtol=0, atol=0)
+    state["config"]["demo_share"] = 0.5
+    save_checkpoint(path, state)
+    with pytest.raises(ConfigError, match="other hyperparameters"):
+        _run(tmp_path / "split", 40, resume=True)
