@@ -424,6 +424,12 @@ class _HybridFields:
     with a link within about the tolerance of the fitted one. 0: off."""
     demo_batch: Annotated[int, SAC_BATCH] = 64
     """Demonstrated links per behaviour-cloning term (with `demo_imitation`)."""
+    select_goals: Annotated[int, between(0, 1000)] = 0
+    """Goals of the validation stream on which the networks' screened greedy designs are scored at the run's
+    weights every `select_every` episodes; the best-scoring networks (`armforge.rl.hybrid.selection_key`) are
+    also written as best-greedy.pt. 0: off. policy.pt is the same either way."""
+    select_every: Annotated[int, at_least(1)] = 500
+    """Episodes between those scorings (one is always made at the end)."""
 
 
 @dataclass(frozen=True)

@@ -33,8 +33,9 @@ from armforge.arrangement import Arrangement, Slot
 from armforge.catalog import Catalog, load_catalog
 from armforge.errors import PolicyError
 from armforge.goal import Goal
-from armforge.objective import DEFAULT_WEIGHTS, Weights
+from armforge.objective import DEFAULT_WEIGHTS, Weights, objective
 from armforge.reach import IKSettings, ReachChecker
+from armforge.reach.bounds import prefix_screen
 from armforge.rl.artifacts import (
     CHECKPOINT_NAME,
     POLICY_NAME,
@@ -47,7 +48,7 @@ from armforge.rl.artifacts import (
     save_policy,
 )
 from armforge.rl.configs import HybridConfig, make_config
-from armforge.rl.dqn import masked
+from armforge.rl.dqn import BEST_GREEDY_NAME, masked, selection_goals
 from armforge.rl.envs.hybrid import SLOT_VARIABLES, HybridArmEnv, clip_link_values, encode_variables, hybrid_mask
 from armforge.rl.envs.link_design import continuous_link
 from armforge.rl.envs.modular import VALIDATION_GOALS_M, encode
@@ -404,6 +405,31 @@ class Demonstrations:
         self.designer = {k: v for k, v in metadata.items() if k != "designs"}
 
 
+# --- choosing the greedy networks -----------------------------------------------------------------------
+
+
+def selection_key(score: dict[str, Any]) -> tuple[bool, float, float]:
+    """How greedy scores rank: reaching the greedy success target (armforge.rl.dqn.SELECTION_SUCCESS, at the
+    default weights) first, then mean F, then success."""
+    from armforge.rl.dqn import SELECTION_SUCCESS
+
+    return score["success"] >= SELECTION_SUCCESS[0], float(score["objective"]), float(score["success"])
+
+
+def greedy_score(policy: HybridPolicy, env: HybridArmEnv, goals: Sequence[Sequence[float]],
+                 weights: Weights) -> dict[str, float]:
+    """The policy's screened greedy designs (the greedy mode's: `prefix_screen`) for one-goal tasks at `goals`
+    under `weights`, checked by the run's reach check: {"success", "objective": mean F}."""
+    hits, objectives = 0, []
+    for position in goals:
+        task = Task.single(Goal.parse(list(position)))
+        arm = policy.greedy(list(position), weights, prefix_screen(task, policy.catalog, policy.max_modules))
+        reached = arm.is_complete and env.reach.check(arm, task.goals[0]).reached
+        hits += bool(reached)
+        objectives.append(objective(reached, arm, weights) - (0.0 if arm.is_complete else 1.0))
+    return {"success": hits / len(goals), "objective": float(np.mean(objectives))}
+
+
 # --- training -----------------------------------------------------------------------------------------
 
 
@@ -439,6 +465,9 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
     policy = HybridPolicy(learner.q_net, learner.sac.actor, cat, max_modules=env.max_modules, weights=weights,
                           conditioned=conditioned, azimuth_invariant=cfg.azimuth_invariant)
     demonstrations = Demonstrations(cat, checker, layout) if cfg.demo_share > 0 else None
+    selection = selection_goals(cfg.select_goals) if cfg.select_goals else []
+    best_greedy: dict[str, Any] | None = None
+    """With select_goals: the best greedy score so far, its episode and copies of the networks."""
     stats = RecentStats(cfg.stats_window)
     out_dir.mkdir(parents=True, exist_ok=True)
     checkpoint_path, metrics_path = out_dir / CHECKPOINT_NAME, out_dir / METRICS_NAME
@@ -455,6 +484,7 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
         episode, total_steps, validation = int(state["episode"]), int(state["total_steps"]), state["validation"]
         if demonstrations is not None and state.get("demonstrations"):
             demonstrations.restore(state["demonstrations"])
+        best_greedy = state.get("best_greedy")
     metrics = MetricsLog(metrics_path, resume_from_episode=episode if resume else None)
 
     def checkpoint() -> None:
@@ -464,7 +494,8 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
             "episode": episode, "total_steps": total_steps, "learner": learner.state(),
             "rng": numpy_rng_state(rng), "env_rng": numpy_rng_state(env.np_random),
             "torch_rng": generator.get_state(), "stats": stats.state(), "validation": validation,
-            "demonstrations": None if demonstrations is None else demonstrations.metadata()})
+            "demonstrations": None if demonstrations is None else demonstrations.metadata(),
+            "best_greedy": best_greedy})
 
     timer = Timer()
     stopped = False
@@ -544,6 +575,13 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
         if episode % cfg.validate_every == 0 or episode == episodes:
             validation = _validate(policy, env, weights)
             metrics.write({"episode": episode, "validation": validation})
+        if selection and (episode % cfg.select_every == 0 or episode == episodes):
+            score = greedy_score(policy, env, selection, weights)
+            metrics.write({"episode": episode, "greedy_selection": score})
+            if best_greedy is None or selection_key(score) > selection_key(best_greedy):
+                best_greedy = {"episode": episode, **score, "networks": {
+                    "q_net": {k: v.detach().clone() for k, v in learner.q_net.state_dict().items()},
+                    "actor": {k: v.detach().clone() for k, v in learner.sac.actor.state_dict().items()}}}
         progress = Progress(
             algorithm=ALGORITHM, episode=episode, total_episodes=episodes, mean_reward=stats.mean_reward,
             success_rate=stats.success_rate, episodes_per_s=timer.rate, elapsed_s=timer.elapsed_s,
@@ -557,17 +595,26 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
     checkpoint()
     metrics.close()
     checker.close()
-    summary = {"episodes": episode, "reach_checks": env.reach.checks, "mean_reward_last_100": stats.mean_reward,
-               "success_rate_last_100": stats.success_rate, "episodes_per_s": timer.rate,
-               "validation": validation, "validation_success": _success(validation)}
+    summary: dict[str, Any] = {
+        "episodes": episode, "reach_checks": env.reach.checks, "mean_reward_last_100": stats.mean_reward,
+        "success_rate_last_100": stats.success_rate, "episodes_per_s": timer.rate, "validation": validation,
+        "validation_success": _success(validation)}
+    meta_extra = {"max_modules": env.max_modules, "tolerance_m": cfg.tolerance_m,
+                  "environment": "armforge/HybridArm-v0",
+             **({"demonstrations": demonstrations.metadata()} if demonstrations else {}),
+             **({"inputs": CONDITIONED_INPUTS} if conditioned else {})}
     meta = policy_metadata(algorithm=ALGORITHM, catalog=cat, hyperparameters=cfg, weights=weights, seed=seed,
-                           episodes=episode, metrics=summary, command=command,
-                           extra={"max_modules": env.max_modules, "tolerance_m": cfg.tolerance_m,
-                                  "environment": "armforge/HybridArm-v0",
-                                  **({"demonstrations": demonstrations.metadata()} if demonstrations else {}),
-                                  **({"inputs": CONDITIONED_INPUTS} if conditioned else {})})
+                           episodes=episode, metrics=summary, command=command, extra=meta_extra)
     policy_path = save_policy(out_dir / POLICY_NAME, {"q_net": learner.q_net.state_dict(),
                                                       "actor": learner.sac.actor.state_dict()}, meta)
+    if best_greedy is not None:
+        chosen = {k: v for k, v in best_greedy.items() if k != "networks"}
+        summary["greedy_selection"] = chosen
+        save_policy(out_dir / BEST_GREEDY_NAME, best_greedy["networks"], policy_metadata(
+            algorithm=ALGORITHM, catalog=cat, hyperparameters=cfg, weights=weights, seed=seed,
+            episodes=int(chosen["episode"]), metrics={"greedy_selection": chosen, "selection_goals": len(selection)},
+            command=command, extra={**meta_extra, "selected_from": f"{episode} episodes of the run; the networks after "
+                                    f"episode {chosen['episode']}, the best greedy score on the validation stream"}))
     return TrainResult(ALGORITHM, policy_path, checkpoint_path, metrics_path, episode, stopped, summary)
 
 

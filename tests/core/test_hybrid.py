@@ -233,3 +233,30 @@ def test_a_checkpoint_written_before_the_demonstration_fields_resumes(tmp_path: 
     save_checkpoint(path, state)
     with pytest.raises(ConfigError, match="other hyperparameters"):
         _run(tmp_path / "split", 40, resume=True)
+
+
+@pytest.mark.slow
+def test_greedy_selection_writes_the_best_scoring_networks_and_leaves_the_run_alone(tmp_path: Path) -> None:
+    """With select_goals the run scores its greedy designs on validation goals every select_every episodes and
+    writes the best networks as best-greedy.pt (which loads and designs); policy.pt is the one the run without
+    selection writes, tensor for tensor."""
+    import json
+
+    from armforge.rl.dqn import BEST_GREEDY_NAME
+    from armforge.rl.hybrid import selection_key
+
+    plain = _run(tmp_path / "plain", 30)
+    result = train("hybrid", catalog="hebi-x", episodes=30, seed=0, out_dir=tmp_path / "sel",
+                   hyperparameters={**TINY, "select_goals": 5, "select_every": 10})
+    selecting = load_policy(result.policy_path).state_dicts
+    for net in plain:
+        for name in plain[net]:
+            torch.testing.assert_close(plain[net][name], selecting[net][name], rtol=0, atol=0)
+    scores = [json.loads(x) for x in result.metrics_path.read_text().splitlines() if "greedy_selection" in x]
+    assert [s["episode"] for s in scores] == [10, 20, 30]
+    best = load_policy(tmp_path / "sel" / BEST_GREEDY_NAME)
+    chosen = best.metadata["metrics"]["greedy_selection"]
+    assert chosen == result.summary["greedy_selection"] and chosen["episode"] in (10, 20, 30)
+    assert selection_key(chosen) == max(selection_key(s["greedy_selection"]) for s in scores)
+    assert "episode" in best.metadata["selected_from"]
+    design((0.3, 0.1, 0.2), policy=PolicySpec(tmp_path / "sel" / BEST_GREEDY_NAME, "greedy"))
