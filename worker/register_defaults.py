@@ -32,12 +32,12 @@ def shipped_policies() -> list[Path]:
 def shipped_mode(name: str) -> DesignMode:
     """The designer mode a shipped policy is registered with: its mode as one of the core's default
     designers (armforge.designers.DEFAULT_DESIGNERS: hebi-x-dqn, paper-mini-dqn design by search),
-    else the registry's default, search. For hebi-x-hybrid, measured on the first 200 goals of the
-    validation stream (`scripts/bench_design.py --policy hebi-x-hybrid --mode M --goals 200
-    --stream validation`, re-run 2026-12-16, 21:48-21:52 UTC, with the greedy mode's reach screen, load ~1.3):
-    search reaches 100 % (greedy 97.5 %) with arms of 1.35 kg (greedy 2.79 kg), mean F 0.812 (greedy
-    0.587), at a median 117 ms of CPU per design (greedy 11 ms); register a version with designer_mode
-    "greedy" where that latency matters more."""
+    else the registry's default, search. For hebi-x-hybrid (retrained 2026-12-17), measured on the first 200
+    goals of the validation stream (`scripts/bench_design.py --policy hebi-x-hybrid --mode M --goals 200
+    --stream validation`, 2026-12-17, 03:05-03:07 UTC, beside a training run, load ~2.7): search reaches 100 %
+    (greedy 97.5 %) with arms of 1.21 kg (greedy 1.84 kg), mean F 0.835 (greedy 0.716), at a median 377 ms of
+    CPU per design (greedy 6 ms); register a version with designer_mode "greedy" where that latency matters
+    more."""
     modes = {str(spec.policy): spec.mode for spec in DEFAULT_DESIGNERS.values()}
     return modes.get(name, DEFAULT_DESIGNER_MODE)
 

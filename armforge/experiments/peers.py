@@ -430,8 +430,11 @@ def _ours_training(catalog: str, kind: str) -> str:
     episodes, rate = metrics.get("episodes"), m.get("episodes_per_s")
     seconds = f"{episodes / rate:.0f} (trainer's rate {rate:.1f} episodes/s)" if episodes and rate else "n/a"
     where = "cached under var/peers" if same else f"shipped `{catalog}-{kind}`"
-    return (f"| {kind} ({where}) | ours, {metrics.get('algorithm')} | {episodes} | | {seconds} | | "
-            f"| {m.get('success_rate_last_100', float('nan')):.0%} |")
+    selected = metrics.get("selected_from")  # a best-greedy file: the networks chosen from a longer run
+    count = f"{episodes} ({selected})" if selected else f"{episodes}"
+    success = m.get("success_rate_last_100")
+    return (f"| {kind} ({where}) | ours, {metrics.get('algorithm')} | {count} | | {seconds} | | "
+            f"| {'n/a' if success is None else format(success, '.0%')} |")
 
 
 def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
@@ -449,7 +452,9 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
              f"(`armforge train dqn` with its defaults for the same {PEER_EPISODES:,} episodes and seed {PEER_SEED}, "
              "on ModularArm-v0 conditioned on sampled weights and a mix of tasks, plus hindsight relabelling and "
              "500 uniform episodes; cached beside the peers); `dqn` is the shipped DQN (6,000 episodes of the same "
-             "trainer); `hybrid` trained 6,000 episodes on HybridArm-v0 (continuous links); `policy-search`, the "
+             "trainer); `hybrid` is the shipped hybrid (HybridArm-v0, continuous links), taught by the default "
+             "designer's demonstrations, so it is not a same-budget row (armforge/policies/README.md); "
+             "`policy-search`, the "
              "default designer, is a verified search guided by the shipped DQN (several reach checks per goal). "
              "The learned rows (ours and the peers) design by one greedy rollout whose modules skip those after "
              "which the sound reach bound proves the goal out of reach (`armforge.reach.bounds.prefix_screen`). "

@@ -144,6 +144,11 @@ def test_bad_options_give_one_line_errors(capsys: pytest.CaptureFixture[str]) ->
 
 
 def test_the_committed_figure9_records_are_those_of_the_shipped_hybrid_run() -> None:
+    """The committed records are the shipped hybrid's run: a validation every validate_every episodes to the
+    run's end, and the shipped networks' own record in them (the greedy score they were selected by, for a
+    best-greedy file; the final validation for a run's policy.pt)."""
+    import gzip
+
     import torch
 
     root = Path(__file__).resolve().parents[2]
@@ -151,6 +156,15 @@ def test_the_committed_figure9_records_are_those_of_the_shipped_hybrid_run() -> 
     artifact = torch.load(root / "armforge" / "policies" / "hebi-x-hybrid.pt", weights_only=True, map_location="cpu")
     meta = json.loads(artifact["metadata"])
     every = meta["hyperparameters"]["validate_every"]
-    assert [episode for episode, _ in run.validation] == list(range(every, meta["episodes"] + 1, every))
-    last = run.validation[-1][1]
-    assert last == meta["metrics"]["validation"]  # the policy's own record of its final validation
+    episodes = [episode for episode, _ in run.validation]
+    assert episodes == list(range(every, episodes[-1] + 1, every))
+    chosen = meta["metrics"].get("greedy_selection")
+    if chosen is None:
+        assert episodes[-1] == meta["episodes"]
+        assert run.validation[-1][1] == meta["metrics"]["validation"]  # the policy's own final validation
+    else:
+        lines = gzip.decompress((root / HYBRID_VALIDATION).read_bytes()).decode().splitlines()
+        scores = {r["episode"]: r["greedy_selection"] for r in map(json.loads, lines) if "greedy_selection" in r}
+        assert meta["episodes"] == chosen["episode"] < episodes[-1]
+        assert scores[chosen["episode"]] == {k: chosen[k] for k in ("success", "objective")}
+        assert f"{episodes[-1]} episodes of the run" in meta["selected_from"]
