@@ -351,7 +351,7 @@ def reproduce(settings: Settings, log: Callable[[str], None] = print, *, plot_on
     out = settings.out_dir
     plot_rewards(runs["dqn"], out / "fig2_dqn_rewards.png",
                  title=f"Figure 2: DQN total reward per episode ({catalog.name}, {settings.trials} trials)",
-                 ylabel="total reward (F of the finished arm; 1 less if it filled up without a gripper)")
+                 ylabel="total reward\n(F of the finished arm; 1 less\nif it filled up without a gripper)")
     plot_rewards(runs["sac-relaxed"], out / "fig3_sac_relaxed_rewards.png",
                  title=f"Figure 3: SAC total reward per episode on the relaxed problem ({settings.trials} trials)",
                  ylabel="total reward (+1 in range, -0.1 per kg)")
