@@ -215,11 +215,14 @@ class HybridPolicy:
                                                                        float(w.get("mass", DEFAULT_WEIGHTS.mass))))
 
     def q_values(self, arrangement: Arrangement, goal: Sequence[float]) -> tuple[np.ndarray, tuple[float, float]]:
-        """(Q-values (n_modules,) with invalid modules at -inf, the link (extension m, twist rad) the actor picks)."""
+        """(Q-values (n_modules,) with invalid modules at -inf, the link (extension m, twist rad) the actor picks).
+        One torch thread (`single_thread`): the search asks this thousands of times per design, and torch's
+        thread pool made each of these tiny products ~50x slower on a loaded 2-core machine (measured: 1 ms per
+        layer with two training runs beside it)."""
         env_state = _state_vector(self.catalog, arrangement, self.max_modules)
         x = self.layout.inputs(env_state, np.asarray(goal, dtype=np.float32),
                                weight_features(self.weights) if self.conditioned else None)
-        with torch.no_grad():
+        with torch.no_grad(), single_thread():
             q = self.q_net(x)[0].double().numpy()
             u = self.actor.greedy(x)[0].double().numpy()
         mask = hybrid_mask(self.catalog, [s.index for s in arrangement.slots], self.max_modules)

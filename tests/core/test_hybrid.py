@@ -260,3 +260,22 @@ def test_greedy_selection_writes_the_best_scoring_networks_and_leaves_the_run_al
     assert selection_key(chosen) == max(selection_key(s["greedy_selection"]) for s in scores)
     assert "episode" in best.metadata["selected_from"]
     design((0.3, 0.1, 0.2), policy=PolicySpec(tmp_path / "sel" / BEST_GREEDY_NAME, "greedy"))
+
+
+def test_q_values_run_on_one_torch_thread_and_leave_the_setting_alone(tmp_path: Path, monkeypatch) -> None:
+    """The search asks a hybrid for Q-values thousands of times per design: each call runs on one torch thread
+    (the pool made these tiny products ~50x slower on a loaded machine) and restores the caller's setting."""
+    from armforge.arrangement import Arrangement
+
+    result = train("hybrid", catalog="hebi-x", episodes=3, seed=0, hyperparameters=TINY, out_dir=tmp_path)
+    policy = HybridPolicy.from_artifact(load_policy(result.policy_path))
+    seen: list[int] = []
+    forward = policy.q_net.forward
+    monkeypatch.setattr(policy.q_net, "forward", lambda x: (seen.append(torch.get_num_threads()), forward(x))[1])
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        policy.q_values(Arrangement(policy.catalog, ()), GOAL)
+        assert seen == [1] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
