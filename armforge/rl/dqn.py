@@ -41,7 +41,7 @@ from armforge.arrangement import Arrangement, Slot
 from armforge.catalog import Catalog, load_catalog
 from armforge.errors import ConfigError, PolicyError
 from armforge.goal import Goal
-from armforge.objective import DEFAULT_WEIGHTS, Weights, objective
+from armforge.objective import DEFAULT_WEIGHTS, Weights
 from armforge.reach.bounds import prefix_screen
 from armforge.rl.artifacts import (
     CHECKPOINT_NAME,
@@ -60,7 +60,7 @@ from armforge.rl.envs.modular import VALIDATION_GOALS_M, ModularArmEnv, encode, 
 from armforge.rl.networks import ConditionedQNet
 from armforge.rl.optim import FlatAdam
 from armforge.rl.reach_process import reach_source
-from armforge.rl.rollout import Screen, greedy_rollout
+from armforge.rl.rollout import Screen, greedy_rollout, rollout_objective
 from armforge.rl.tasks import (
     GOAL_FEATURES,
     TASK_FEATURES,
@@ -432,7 +432,7 @@ def _validate(policy: DQNPolicy, reach: TaskReachSource, weights: Weights) -> li
         arrangement = policy.greedy(goal, weights)
         complete = arrangement.is_complete
         reached = complete and reach.reached(arrangement, Goal(goal))
-        objective = (1.0 if reached else 0.0) - weights.cost(arrangement) - (0.0 if complete else 1.0)
+        objective = rollout_objective(reached, arrangement, weights)
         records.append({"goal_m": list(goal), "arrangement": arrangement.names, "reached": bool(reached),
                         "objective": objective})
     return records
@@ -471,7 +471,7 @@ def greedy_score(policy: DQNPolicy, reach: TaskReachSource, goals: Sequence[Sequ
             reached = arm.is_complete and reach.reached(arm, task.goals[0])
             hits += bool(reached)
             if weights == DEFAULT_WEIGHTS:
-                default_objectives.append(objective(reached, arm, weights) - (0.0 if arm.is_complete else 1.0))
+                default_objectives.append(rollout_objective(reached, arm, weights))
         per_weights.append(hits / len(goals))
     return {"success": float(np.mean(per_weights)), "per_weights": per_weights,
             "objective_default": float(np.mean(default_objectives))}

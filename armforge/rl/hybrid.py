@@ -29,11 +29,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from armforge.arrangement import Arrangement, Slot
+from armforge.arrangement import Arrangement
 from armforge.catalog import Catalog, load_catalog
 from armforge.errors import PolicyError
 from armforge.goal import Goal
-from armforge.objective import DEFAULT_WEIGHTS, Weights, objective
+from armforge.objective import DEFAULT_WEIGHTS, Weights
 from armforge.reach import IKSettings, ReachChecker
 from armforge.reach.bounds import prefix_screen
 from armforge.rl.artifacts import (
@@ -48,13 +48,13 @@ from armforge.rl.artifacts import (
     save_policy,
 )
 from armforge.rl.configs import HybridConfig, make_config
-from armforge.rl.dqn import BEST_GREEDY_NAME, masked, selection_goals
+from armforge.rl.dqn import BEST_GREEDY_NAME, SELECTION_SUCCESS, masked, selection_goals
 from armforge.rl.envs.hybrid import SLOT_VARIABLES, HybridArmEnv, clip_link_values, encode_variables, hybrid_mask
 from armforge.rl.envs.link_design import continuous_link
 from armforge.rl.envs.modular import VALIDATION_GOALS_M, encode
 from armforge.rl.optim import FlatAdam, load_adam_state
 from armforge.rl.replay import ReplayBuffer, Step, hindsight_goal
-from armforge.rl.rollout import Screen, greedy_rollout
+from armforge.rl.rollout import Screen, greedy_rollout, rollout_objective
 from armforge.rl.sac import (
     Actor,
     Inputs,
@@ -362,7 +362,7 @@ def _validate(policy: HybridPolicy, env: HybridArmEnv, weights: Weights) -> list
         arrangement = policy.greedy(goal, weights)
         complete = arrangement.is_complete
         reached = complete and env.reach.check(arrangement, Goal(goal)).reached
-        objective = (1.0 if reached else 0.0) - weights.cost(arrangement) - (0.0 if complete else 1.0)
+        objective = rollout_objective(reached, arrangement, weights)
         records.append({"goal_m": list(goal), "arrangement": arrangement.names,
                         "modules": arrangement.to_json()["modules"], "reached": bool(reached),
                         "objective": objective, "mass_kg": arrangement.mass_kg})
@@ -393,11 +393,11 @@ class Demonstrations:
         info = made.policy
         self.designer = {"designer": info.name, "mode": info.mode, "sha256": info.sha256}
         self.designs += 1
-        arm, link = made.evaluation.arrangement, self.layout.link_index
-        slots = [Slot(link, module.link_extension_twist(slot.values)) if module.group == "link" else slot
-                 for module, slot in zip(arm.modules, arm.slots, strict=True)]  # a preset: the link at its values
-        return [(s.index, from_bounds(np.array(s.values), self.low, self.high) if s.index == link else np.zeros(2))
-                for s in slots]
+        arm = made.evaluation.arrangement
+        # a link preset is played as the continuous link at the preset's values
+        return [(self.layout.link_index, from_bounds(np.array(module.link_extension_twist(slot.values)),
+                                                     self.low, self.high)) if module.group == "link"
+                else (slot.index, np.zeros(2)) for module, slot in zip(arm.modules, arm.slots, strict=True)]
 
     def metadata(self) -> dict[str, Any]:
         return {**self.designer, "designs": self.designs}
@@ -414,8 +414,6 @@ class Demonstrations:
 def selection_key(score: dict[str, Any]) -> tuple[bool, float, float]:
     """How greedy scores rank: reaching the greedy success target (armforge.rl.dqn.SELECTION_SUCCESS, at the
     default weights) first, then mean F, then success."""
-    from armforge.rl.dqn import SELECTION_SUCCESS
-
     return score["success"] >= SELECTION_SUCCESS[0], float(score["objective"]), float(score["success"])
 
 
@@ -429,7 +427,7 @@ def greedy_score(policy: HybridPolicy, env: HybridArmEnv, goals: Sequence[Sequen
         arm = policy.greedy(list(position), weights, prefix_screen(task, policy.catalog, policy.max_modules))
         reached = arm.is_complete and env.reach.check(arm, task.goals[0]).reached
         hits += bool(reached)
-        objectives.append(objective(reached, arm, weights) - (0.0 if arm.is_complete else 1.0))
+        objectives.append(rollout_objective(reached, arm, weights))
     return {"success": hits / len(goals), "objective": float(np.mean(objectives))}
 
 
@@ -604,8 +602,8 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
         "validation_success": _success(validation)}
     meta_extra = {"max_modules": env.max_modules, "tolerance_m": cfg.tolerance_m,
                   "environment": "armforge/HybridArm-v0",
-             **({"demonstrations": demonstrations.metadata()} if demonstrations else {}),
-             **({"inputs": CONDITIONED_INPUTS} if conditioned else {})}
+                  **({"demonstrations": demonstrations.metadata()} if demonstrations else {}),
+                  **({"inputs": CONDITIONED_INPUTS} if conditioned else {})}
     meta = policy_metadata(algorithm=ALGORITHM, catalog=cat, hyperparameters=cfg, weights=weights, seed=seed,
                            episodes=episode, metrics=summary, command=command, extra=meta_extra)
     policy_path = save_policy(out_dir / POLICY_NAME, {"q_net": learner.q_net.state_dict(),

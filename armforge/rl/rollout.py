@@ -15,6 +15,7 @@ import numpy as np
 
 from armforge.arrangement import Arrangement, Slot
 from armforge.catalog import Catalog
+from armforge.objective import Weights, objective
 
 Screen = Callable[[Arrangement], bool]
 """A sound test that an arrangement (complete or a prefix) can no longer reach its task."""
@@ -72,3 +73,9 @@ def greedy_rollout(policy: QPolicy, goal: Sequence[float],
 def _appended(catalog: Catalog, arrangement: Arrangement, k: int, link: tuple[float, ...]) -> Arrangement:
     """`arrangement` with module `k` appended (a continuous module with the link values the policy proposes)."""
     return Arrangement(catalog, (*arrangement.slots, Slot(k, link if catalog.modules[k].variables else ())))
+
+
+def rollout_objective(reached: bool, arrangement: Arrangement, weights: Weights) -> float:
+    """F of a rollout's arm as the trainers' validations score it: `objective`, 1 less when the arm is unfinished
+    (no end-effector: the environments' rule for an arm that filled up)."""
+    return objective(reached, arrangement, weights) - (0.0 if arrangement.is_complete else 1.0)
