@@ -1,10 +1,11 @@
 """Success and design latency of one designer on a goal stream, each reached design checked independently.
 
     .venv/bin/python scripts/bench_design.py --policy hebi-x-dqn --mode search --goals 500 [--stream test]
-        [--payload-kg 0.25] [--safety-factor 1.0] [--w-joints 0.025 --w-mass 0.1]
+        [--skip 200] [--payload-kg 0.25] [--safety-factor 1.0] [--w-joints 0.025 --w-mass 0.1]
 
-Goals: the first N of a named evaluation stream (armforge/experiments/streams.py): `test` (default) for
-reported figures, `validation` for choosing settings; neither shares a goal with a training run.
+Goals: the first N of a named evaluation stream after its first --skip (armforge/experiments/streams.py):
+`test` (default) for reported figures, `validation` for choosing settings; neither shares a goal with a
+training run.
 Independent check: yourdfpy's forward kinematics over the emitted URDF at the reported joint angles
 (armforge/experiments/verify.py), not the PyBullet path the reach check used; and HEBI's own robot model
 (hebi-py: the design's HRDF loads, HEBI's forward kinematics at the reported angles lands within the
@@ -76,6 +77,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=DESIGN_MODES, default="search", help="how the policy designs (default search)")
     p.add_argument("--goals", type=int, default=500, help="number of goals (default 500)")
     p.add_argument("--stream", choices=tuple(STREAMS), default=DEFAULT_STREAM, help="goal stream (default test)")
+    p.add_argument("--skip", type=int, default=0,
+                   help="leave out the stream's first K goals, e.g. those a run selected its net on (default 0)")
     p.add_argument("--payload-kg", type=float, default=0.0, help="payload at the tool point, kg (default 0)")
     p.add_argument("--safety-factor", type=float, default=1.0, help="torque safety factor (default 1)")
     p.add_argument("--w-joints", type=float, default=DEFAULT_WEIGHTS.joints, help="w_J of F (default 0.025)")
@@ -86,11 +89,14 @@ def parser() -> argparse.ArgumentParser:
 def main() -> None:
     args = parser().parse_args()
     spec = PolicySpec(args.policy, args.mode)
-    targets = goals(args.stream, args.goals)
+    if args.goals < 1 or args.skip < 0:
+        raise SystemExit("--goals must be at least 1 and --skip at least 0")
+    targets = goals(args.stream, args.skip + args.goals)[args.skip:]
     weights = Weights(joints=args.w_joints, mass=args.w_mass)
     result = summary(spec, measure(spec, targets, payload_kg=args.payload_kg, safety_factor=args.safety_factor,
                                    weights=weights))
-    print(json.dumps({**result, "stream": args.stream, "goals": args.goals, "payload_kg": args.payload_kg,
+    print(json.dumps({**result, "stream": args.stream, "goals": args.goals, "skip": args.skip,
+                      "payload_kg": args.payload_kg,
                       "weights": [weights.joints, weights.mass],
                       "safety_factor": args.safety_factor,
                       "load_average_1min": os.getloadavg()[0]}))
