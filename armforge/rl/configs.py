@@ -423,7 +423,16 @@ class _HybridFields:
     step. The critic alone shapes the actor too loosely for a fitted link: a two-joint arm reaches a goal only
     with a link within about the tolerance of the fitted one. 0: off."""
     demo_batch: Annotated[int, SAC_BATCH] = 64
-    """Demonstrated links per behaviour-cloning term (with `demo_imitation`)."""
+    """Demonstrated links per behaviour-cloning term (with `demo_imitation`), and demonstrated module choices
+    per large-margin term (with `demo_margin`)."""
+    demo_margin: Annotated[float, between(0, 1)] = 0.0
+    """Margin of a large-margin term in the DQN's loss for the demonstrations' module choices
+    (`armforge.rl.hybrid.choice_margin`, DQfD's supervised loss): the mean over `demo_batch` demonstrated steps
+    of max over valid modules k of (Q(s, k) + margin [k is not the demonstrated one]) - Q(s, demonstrated). It is
+    0 once the demonstrated module's value leads every other by the margin, so the greedy DQN builds the arms the
+    search builds, whose links the behaviour cloning taught. 0: off."""
+    demo_margin_weight: Annotated[float, between(0, 100)] = 1.0
+    """Weight of that term in the DQN's loss (with `demo_margin`)."""
     select_goals: Annotated[int, between(0, 1000)] = 0
     """Goals of the validation stream on which the networks' screened greedy designs are scored at the run's
     weights every `select_every` episodes; the best-scoring networks (`armforge.rl.hybrid.selection_key`) are

@@ -12,6 +12,10 @@ shape it". The update rules (docs/ALGORITHMS.md, H1-H5), for a batch of transiti
 - SAC critics, on link transitions: minimise sum_i (Q_c,i(s, u) - y)^2            (H4)
 - SAC actor and temperature, where L is valid: the usual SAC objectives            (H5)
 
+With demonstrations (HybridConfig.demo_*), two supervised terms join: behaviour cloning of the demonstrated
+links in the actor's loss (`link_imitation`) and a large-margin term for the demonstrated module choices in
+the DQN's (`choice_margin`, DQfD's).
+
 Read top to bottom: networks, the policy object used by `armforge.designers.facade`, the learner,
 then `train_hybrid` (the contract of armforge/rl/training.py). The hyperparameters are
 armforge.rl.configs.HybridConfig.
@@ -273,6 +277,11 @@ class _Learner:
         if cfg.demo_imitation > 0:
             self.demos = ReplayBuffer(cfg.buffer_size, {k: fields[k] for k in ("state", "goal", "u", "weights")
                                                         if k in fields}, rng)
+        self.demo_choices: ReplayBuffer | None = None
+        """The demonstrations' module choices (state, goal, action, mask, weights), the large-margin term's."""
+        if cfg.demo_margin > 0:
+            self.demo_choices = ReplayBuffer(cfg.buffer_size, {k: fields[k] for k in (
+                "state", "goal", "action", "mask", "weights") if k in fields}, rng)
         self.twist_span = twist_span
         self.gradient_steps = 0
         self.losses = {"dqn_loss": 0.0, "critic_loss": 0.0, "actor_loss": 0.0, "alpha": self.sac.alpha}
@@ -299,6 +308,11 @@ class _Learner:
             loss = loss + nn.functional.smooth_l1_loss(q_taken[~is_link], target[~is_link])   # H2
         if bool(link_valid.any()):
             loss = loss + nn.functional.smooth_l1_loss(q_all[link_valid, link], link_value[link_valid])  # H3
+        if self.demo_choices is not None and len(self.demo_choices):
+            shown = {k: torch.from_numpy(v) for k, v in self.demo_choices.sample(cfg.demo_batch).items()}
+            q_shown = self.q_net(self.layout.inputs(shown["state"], shown["goal"], shown.get("weights")))
+            loss = loss + cfg.demo_margin_weight * choice_margin(q_shown, shown["mask"], shown["action"],
+                                                                 cfg.demo_margin)
         self.q_opt.zero_grad()
         loss.backward()
         nn.utils.clip_grad_norm_(self.q_net.parameters(), cfg.max_grad_norm)
@@ -324,6 +338,7 @@ class _Learner:
         return {"q_net": self.q_net.state_dict(), "q_target": self.q_target.state_dict(),
                 "q_opt": self.q_opt.state_dict(), "sac": self.sac.state(), "buffer": self.buffer.state(),
                 "demos": None if self.demos is None else self.demos.state(),
+                "demo_choices": None if self.demo_choices is None else self.demo_choices.state(),
                 "gradient_steps": self.gradient_steps, "losses": dict(self.losses)}
 
     def load(self, state: dict[str, Any]) -> None:
@@ -334,6 +349,8 @@ class _Learner:
         self.buffer.load_state(state["buffer"])
         if self.demos is not None:
             self.demos.load_state(state["demos"])
+        if self.demo_choices is not None:
+            self.demo_choices.load_state(state["demo_choices"])
         self.gradient_steps = int(state["gradient_steps"])
         self.losses = {k: float(v) for k, v in state["losses"].items()}
 
@@ -353,6 +370,16 @@ def link_imitation(states: Inputs, shown: torch.Tensor, weight: float,
         return weight * (extension + twist).mean()
 
     return term
+
+
+def choice_margin(q: torch.Tensor, mask: torch.Tensor, action: torch.Tensor, margin: float) -> torch.Tensor:
+    """The large-margin term for demonstrated module choices (DQfD's supervised loss), from Q-values (B, n),
+    valid-module masks (B, n) and the demonstrated modules (B,): the mean of max over valid k of (Q(s, k) +
+    margin [k != a]) - Q(s, a). Zero exactly when the demonstrated module leads every other valid one by the
+    margin."""
+    others = torch.full_like(q, margin).scatter(1, action.unsqueeze(1), 0.0)
+    best = masked(q + others, mask).max(dim=1).values
+    return (best - q.gather(1, action.unsqueeze(1)).squeeze(1)).mean()
 
 
 def _validate(policy: HybridPolicy, env: HybridArmEnv, weights: Weights) -> list[dict[str, Any]]:
@@ -541,6 +568,8 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
                                next_mask=info["action_mask"], weights=features)
             if shown and k == layout.link_index and learner.demos is not None:
                 learner.demos.add(state=obs[:width], goal=obs[width:], u=u, weights=features)
+            if shown and learner.demo_choices is not None:
+                learner.demo_choices.add(state=obs[:width], goal=obs[width:], action=k, mask=mask, weights=features)
             steps.append(Step(obs[:width], k, info["step_penalty"], next_obs[:width], done, info["terminal"],
                               info["action_mask"]))
             infos.append(info)

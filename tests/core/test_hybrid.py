@@ -81,7 +81,8 @@ def test_training_is_deterministic_under_a_seed(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("extra", [None, DEMOS], ids=["plain", "demonstrations"])
+@pytest.mark.parametrize("extra", [None, DEMOS, {**DEMOS, "demo_margin": 0.05}],
+                         ids=["plain", "demonstrations", "demonstrated-choices"])
 def test_resume_continues_exactly(tmp_path: Path, extra: dict[str, object] | None) -> None:
     straight = _run(tmp_path / "straight", 30, extra=extra)
     _run(tmp_path / "split", 20, extra=extra)
@@ -212,6 +213,50 @@ def test_link_imitation_measures_the_twist_by_its_angle() -> None:
     assert wrapped == pytest.approx(10 * 0.04 ** 2, rel=1e-2) and wrapped < float(term(Fixed([[0.2, 0.5]])))
 
 
+def test_choice_margin_is_zero_only_when_the_demonstrated_module_leads_by_the_margin() -> None:
+    """DQfD's large-margin term: max over valid k of (Q(s, k) + margin [k != a]) - Q(s, a), invalid modules
+    left out, averaged over the batch."""
+    from armforge.rl.hybrid import choice_margin
+
+    q = torch.tensor([[1.0, 0.9, 5.0], [0.2, 0.5, 0.0]])
+    mask = torch.tensor([[True, True, False], [True, True, True]])
+    action = torch.tensor([0, 0])
+    # row 0: the demonstrated module leads the valid one by 0.1 >= 0.05 (module 2 is invalid): 0;
+    # row 1: module 1 leads it: 0.5 + 0.05 - 0.2
+    assert float(choice_margin(q, mask, action, 0.05)) == pytest.approx(0.35 / 2, rel=1e-6)
+    assert float(choice_margin(q[:1], mask[:1], action[:1], 0.2)) == pytest.approx(0.1, rel=1e-6)
+
+
+def test_the_margin_term_teaches_the_dqn_the_demonstrated_choice() -> None:
+    """With only the large-margin term's gradient mattering (one demonstrated step, a reward of 0 elsewhere),
+    the DQN's greedy module at the demonstrated state becomes the demonstrated one, which it was not at first."""
+    from armforge.catalog import load_catalog
+    from armforge.rl.envs.hybrid import hybrid_mask
+    from armforge.rl.envs.link_design import continuous_link
+    from armforge.rl.hybrid import Layout, _Learner
+
+    cat = load_catalog("hebi-x")
+    cfg = HybridConfig(**{**TINY, "hidden": (32, 32), "demo_share": 0.5, "demo_margin": 0.1,
+                          "demo_margin_weight": 10.0})
+    layout = Layout(cat.max_modules, len(cat), continuous_link(cat)[0])
+    learner = _Learner(cfg, layout, 0, np.random.default_rng(0))
+    state, goal = np.zeros(layout.state_dim, np.float32), np.array([0.3, 0.1, 0.2], np.float32)
+    mask = hybrid_mask(cat, [], cat.max_modules)
+    x = layout.inputs(state, goal)
+    with torch.no_grad():
+        first = torch.where(torch.from_numpy(mask), learner.q_net(x)[0], -torch.inf).argmax().item()
+    shown = int(next(k for k in np.flatnonzero(mask) if k != first and k != layout.link_index))
+    for _ in range(cfg.learning_starts):
+        learner.buffer.add(state=state, goal=goal, action=first, u=np.zeros(2), reward=0.0, next_state=state,
+                           done=1.0, mask=mask, next_mask=mask)
+    learner.demo_choices.add(state=state, goal=goal, action=shown, mask=mask)
+    for _ in range(200):
+        learner.update(torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        q = learner.q_net(x)[0]
+    assert torch.where(torch.from_numpy(mask), q, -torch.inf).argmax().item() == shown
+
+
 @pytest.mark.slow
 def test_a_checkpoint_written_before_the_demonstration_fields_resumes(tmp_path: Path) -> None:
     """A checkpoint whose config lacks fields added later with default-off values (azimuth_invariant and the
@@ -222,7 +267,8 @@ def test_a_checkpoint_written_before_the_demonstration_fields_resumes(tmp_path: 
     _run(tmp_path / "split", 20)
     path = tmp_path / "split" / CHECKPOINT_NAME
     state = load_checkpoint(path)
-    for name in ("azimuth_invariant", "demo_share", "demo_imitation", "demo_batch"):
+    for name in ("azimuth_invariant", "demo_share", "demo_imitation", "demo_batch", "demo_margin",
+                 "demo_margin_weight"):
         del state["config"][name]
     save_checkpoint(path, state)
     resumed = _run(tmp_path / "split", 30, resume=True)
