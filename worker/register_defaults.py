@@ -32,12 +32,11 @@ def shipped_policies() -> list[Path]:
 def shipped_mode(name: str) -> DesignMode:
     """The designer mode a shipped policy is registered with: its mode as one of the core's default
     designers (armforge.designers.DEFAULT_DESIGNERS: hebi-x-dqn, paper-mini-dqn design by search),
-    else the registry's default, search. For hebi-x-hybrid (retrained 2026-12-17), measured on the first 200
-    goals of the validation stream (`scripts/bench_design.py --policy hebi-x-hybrid --mode M --goals 200
-    --stream validation`, 2026-12-17, 03:05-03:35 UTC, beside training runs, load ~2.8): search reaches 100 %
-    (greedy 97.5 %) with arms of 1.21 kg (greedy 1.84 kg), mean F 0.835 (greedy 0.716), at a median 63 ms of
-    CPU per design (greedy 6 ms); register a version with designer_mode "greedy" where that latency matters
-    more."""
+    else the registry's default, search. For hebi-x-hybrid (retrained 2026-12-17 morning), measured on the first
+    200 goals of the validation stream (`scripts/bench_design.py --policy hebi-x-hybrid --mode M --goals 200
+    --stream validation`, 2026-12-17, 05:26-05:28 UTC, load ~0.8): search reaches 100 % (greedy 97.5 %) with
+    arms of 1.21 kg (greedy 1.26 kg), mean F 0.835 (greedy 0.802), at a median 61 ms of CPU per design (greedy
+    7 ms); register a version with designer_mode "greedy" where that latency matters more."""
     modes = {str(spec.policy): spec.mode for spec in DEFAULT_DESIGNERS.values()}
     return modes.get(name, DEFAULT_DESIGNER_MODE)
 

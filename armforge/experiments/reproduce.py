@@ -40,15 +40,16 @@ HYBRID_VALIDATION = Path("docs/results/hebi-x-hybrid-validation.jsonl.gz")
 the run that produced the shipped hebi-x-hybrid policy; Figure 9 is drawn from them. Made by the commands in
 HYBRID_SOURCE."""
 HYBRID_SOURCE = """
-That file holds the 120 validation records (every 50 episodes) and the 12 greedy-selection scores (every 500) of
+That file holds the 180 validation records (every 50 episodes) and the 18 greedy-selection scores (every 500) of
 the run that produced the shipped `armforge/policies/hebi-x-hybrid.pt`, retrained on 2026-12-17 (issue 14:
-taught by the default designer) with the command in armforge/policies/README.md; the shipped file is that run's
-best-greedy.pt, its networks after episode 3,500 (tensor sha256 da15f679...; tests/core/test_reproduce.py checks
-the records against the score the artifact records for itself):
+taught by the default designer, its links cloned and its module choices learned by a large margin) with the
+command in armforge/policies/README.md; the shipped file is that run's best-greedy.pt, its networks after
+episode 8,500 (tensor sha256 af62ee56...; tests/core/test_reproduce.py checks the records against the score the
+artifact records for itself):
 
-    armforge train hybrid --catalog hebi-x --episodes 6000 --seed 1 --out var/train/hebi-x-hybrid \\
-        --hyperparameters '{"demo_share": 0.5, "azimuth_invariant": true, "demo_imitation": 10,
-            "select_goals": 100, "select_every": 500}'
+    armforge train hybrid --catalog hebi-x --episodes 9000 --seed 0 --out var/train/hebi-x-hybrid \\
+        --hyperparameters '{"demo_share": 0.5, "azimuth_invariant": true, "demo_imitation": 30,
+            "demo_batch": 128, "demo_margin": 0.05, "select_goals": 100, "select_every": 500}'
     grep -E '"(validation|greedy_selection)"' var/train/hebi-x-hybrid/metrics.jsonl | gzip -n -9 \\
         > docs/results/hebi-x-hybrid-validation.jsonl.gz
 """
