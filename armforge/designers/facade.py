@@ -82,7 +82,10 @@ def register_policy_type(algorithm: str, factory: PolicyFactory) -> None:
 
 @dataclass(frozen=True)
 class PolicyInfo:
-    """Which policy produced a design and how: its name, algorithm, design mode, file sha256 and command."""
+    """Which policy produced a design and how: its name, algorithm, design mode, file sha256 and command, and
+    whether its networks read the design's weights (`reads_weights`; artifact metadata "inputs" lists
+    "weights"). A policy that does not designs its arms for the weights it was trained with: in greedy mode the
+    user's weights then change only the F reported, in search mode also which verified arm is returned."""
 
     name: str
     algorithm: str
@@ -91,10 +94,12 @@ class PolicyInfo:
     path: str
     catalog: str
     command: str | None
+    reads_weights: bool = True
 
     def to_json(self) -> dict[str, Any]:
         return {"name": self.name, "algorithm": self.algorithm, "mode": self.mode, "sha256": self.sha256,
-                "path": self.path, "catalog": self.catalog, "command": self.command}
+                "path": self.path, "catalog": self.catalog, "command": self.command,
+                "reads_weights": self.reads_weights}
 
 
 @dataclass(frozen=True)
@@ -206,5 +211,5 @@ def design(goal: Task | Goal | Sequence[float] | Mapping[str, Any], weights: Wei
     else:
         evaluation = greedy_design(designer, task, weights, cache=ReachCache(checker), name=name)
     info = PolicyInfo(name, artifact.algorithm, policy.mode, artifact.sha256, str(path), designer.catalog.name,
-                      artifact.metadata.get("command"))
+                      artifact.metadata.get("command"), "weights" in (artifact.metadata.get("inputs") or []))
     return Design(evaluation, info)

@@ -94,6 +94,17 @@ def test_default_designer_reaches_checked_by_numpy_kinematics() -> None:
         assert float(np.linalg.norm(tip - np.array(goal))) < data["tolerance_m"], goal
         assert tip == pytest.approx(data["end_effector_m"], abs=1e-6)
     assert "armforge train dqn" in (data["policy"]["command"] or "")
+    assert data["policy"]["reads_weights"] is True  # the conditioned DQN designs for the user's weights
+
+
+def test_a_design_says_when_its_policy_ignores_the_weights() -> None:
+    """The shipped hybrid is not conditioned on the weights: its greedy arm is the same under other weights, only
+    F changes, and the design says so (policy.reads_weights false)."""
+    spec = PolicySpec("hebi-x-hybrid", "greedy")
+    light = design((0.3, 0.2, 0.2), Weights(0.025, 0.1), policy=spec).to_json()
+    heavy = design((0.3, 0.2, 0.2), Weights(1.0, 1.0), policy=spec).to_json()
+    assert light["policy"]["reads_weights"] is False and heavy["policy"]["reads_weights"] is False
+    assert light["arrangement"] == heavy["arrangement"] and light["objective"] > heavy["objective"]
 
 
 def test_bad_policy_inputs_are_refused(policy_path: Path, tmp_path: Path) -> None:

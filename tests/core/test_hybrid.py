@@ -137,11 +137,13 @@ def test_a_hybrid_conditioned_on_the_weights_reads_them_and_older_ones_do_not(tm
     cheap, heavy = policy.for_weights(Weights(0.0, 0.0)), policy.for_weights(Weights(1.0, 1.0))
     assert not np.allclose(cheap.q_values(empty, GOAL)[0], heavy.q_values(empty, GOAL)[0])
     assert policy.greedy(GOAL, Weights(1.0, 1.0)).slots == heavy.greedy(GOAL).slots
+    assert design(GOAL, policy=PolicySpec(result.policy_path, "greedy")).policy.reads_weights
 
     plain = train("hybrid", catalog="hebi-x", episodes=3, seed=1, hyperparameters=TINY, out_dir=tmp_path / "p")
     old = HybridPolicy.from_artifact(load_policy(plain.policy_path))
     assert "inputs" not in load_policy(plain.policy_path).metadata and not old.conditioned
     assert old.for_weights(Weights(1.0, 1.0)) is old
+    assert not design(GOAL, policy=PolicySpec(plain.policy_path, "greedy")).policy.reads_weights
 
 
 def test_an_azimuth_invariant_hybrid_designs_the_same_arm_for_a_goal_turned_about_the_base(tmp_path: Path) -> None:
