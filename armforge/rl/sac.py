@@ -239,11 +239,17 @@ class SACLearner:
         term added to the actor's loss, of the actor (behaviour cloning, as TD3+BC adds it)."""
         u, log_prob = self.actor.sample(x, generator)
         alpha = self.log_alpha.exp().detach()
-        actor_loss = (alpha * log_prob - self.critic.min_q(x, u)).mean()
-        if imitate is not None:
-            actor_loss = actor_loss + imitate(self.actor)
-        self.actor_opt.zero_grad()
-        actor_loss.backward()
+        # The critic's weights are constants of this loss: without their gradients the backward pass skips
+        # the weight products it would otherwise compute and throw away (the critic's step sets fresh ones).
+        self.critic.requires_grad_(False)
+        try:
+            actor_loss = (alpha * log_prob - self.critic.min_q(x, u)).mean()
+            if imitate is not None:
+                actor_loss = actor_loss + imitate(self.actor)
+            self.actor_opt.zero_grad()
+            actor_loss.backward()
+        finally:
+            self.critic.requires_grad_(True)
         self.actor_opt.step()
         alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
         self.alpha_opt.zero_grad()

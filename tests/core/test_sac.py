@@ -62,6 +62,30 @@ def test_per_type_preprocessing_gives_equal_size_features_and_zeros_for_other_ty
     torch.testing.assert_close(out[0], expected)
 
 
+def test_the_actor_step_leaves_the_critic_alone_and_equals_the_plain_one() -> None:
+    """update_actor takes the critic's gradients off for its loss: the actor and temperature end bit for bit
+    where the plain step (every gradient computed) puts them, and the critic has no gradients and trains again."""
+    from armforge.rl.sac import Inputs
+
+    learner, plain = new_relaxed_learner(SACConfig(links=3), seed=0), new_relaxed_learner(SACConfig(links=3), seed=0)
+    gen = torch.Generator().manual_seed(3)
+    x = Inputs(torch.randn(16, 5, generator=gen), torch.rand(16, 3, 2, generator=gen), torch.ones(16, 3, 1))
+    learner.update_actor(x, torch.Generator().manual_seed(1))
+    u, log_prob = plain.actor.sample(x, torch.Generator().manual_seed(1))
+    loss = (plain.log_alpha.exp().detach() * log_prob - plain.critic.min_q(x, u)).mean()
+    plain.actor_opt.zero_grad()
+    loss.backward()
+    assert any(p.grad is not None for p in plain.critic.parameters())  # the plain step computes them
+    plain.actor_opt.step()
+    plain.alpha_opt.zero_grad()
+    (-(plain.log_alpha * (log_prob.detach() + plain.target_entropy)).mean()).backward()
+    plain.alpha_opt.step()
+    for mine, theirs in zip(learner.actor.state_dict().values(), plain.actor.state_dict().values(), strict=True):
+        torch.testing.assert_close(mine, theirs, rtol=0, atol=0)
+    assert float(learner.log_alpha.detach()) == float(plain.log_alpha.detach())
+    assert all(p.grad is None and p.requires_grad for p in learner.critic.parameters())
+
+
 @pytest.mark.slow
 def test_sac_learns_the_relaxed_problem(tmp_path: Path) -> None:
     """From random (about 0 successes) to solving most validation ranges within a few hundred episodes."""
