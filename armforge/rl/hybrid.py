@@ -309,9 +309,8 @@ class _Learner:
         if bool(link_valid.any()):
             loss = loss + nn.functional.smooth_l1_loss(q_all[link_valid, link], link_value[link_valid])  # H3
         if self.demo_choices is not None and len(self.demo_choices):
-            shown = {k: torch.from_numpy(v) for k, v in self.demo_choices.sample(cfg.demo_batch).items()}
-            q_shown = self.q_net(self.layout.inputs(shown["state"], shown["goal"], shown.get("weights")))
-            loss = loss + cfg.demo_margin_weight * choice_margin(q_shown, shown["mask"], shown["action"],
+            states, shown = self._demonstrated(self.demo_choices)
+            loss = loss + cfg.demo_margin_weight * choice_margin(self.q_net(states), shown["mask"], shown["action"],
                                                                  cfg.demo_margin)
         self.q_opt.zero_grad()
         loss.backward()
@@ -324,15 +323,19 @@ class _Learner:
         if bool(link_valid.any()):
             imitate = None
             if self.demos is not None and len(self.demos):
-                shown = {k: torch.from_numpy(v) for k, v in self.demos.sample(cfg.demo_batch).items()}
-                imitate = link_imitation(self.layout.inputs(shown["state"], shown["goal"], shown.get("weights")),
-                                         shown["u"], cfg.demo_imitation, self.twist_span)
+                states, shown = self._demonstrated(self.demos)
+                imitate = link_imitation(states, shown["u"], cfg.demo_imitation, self.twist_span)
             self.losses["actor_loss"], self.losses["alpha"] = self.sac.update_actor(
                 subset(x, link_valid), generator, imitate)                                     # H5
         self.sac.update_targets()
         self.gradient_steps += 1
         if self.gradient_steps % cfg.target_update_every == 0:
             self.q_target.load_state_dict(self.q_net.state_dict())
+
+    def _demonstrated(self, buffer: ReplayBuffer) -> tuple[Inputs, dict[str, torch.Tensor]]:
+        """`demo_batch` demonstrated steps drawn from `buffer`: their network inputs and their fields."""
+        shown = {k: torch.from_numpy(v) for k, v in buffer.sample(self.cfg.demo_batch).items()}
+        return self.layout.inputs(shown["state"], shown["goal"], shown.get("weights")), shown
 
     def state(self) -> dict[str, Any]:
         return {"q_net": self.q_net.state_dict(), "q_target": self.q_target.state_dict(),
@@ -547,13 +550,13 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
         while not done:
             mask = info["action_mask"]
             valid = np.flatnonzero(mask)
-            x = layout.inputs(obs[:width], obs[width:], features)
             if demo:
                 k, u = demo.pop(0)
             elif episode < cfg.random_episodes:
                 k = int(rng.choice(valid))
                 u = rng.uniform(-1.0, 1.0, 2)
             else:
+                x = layout.inputs(obs[:width], obs[width:], features)
                 with torch.no_grad():
                     q = learner.q_net(x)[0].double().numpy()[valid]
                     u = learner.sac.actor.sample(x, generator)[0][0].double().numpy()
