@@ -14,6 +14,8 @@ from typing import Any
 
 import torch
 
+_SMALLEST_NORMAL = torch.finfo(torch.float32).tiny
+
 
 class FlatAdam:
     """Adam (torch.optim.Adam's update, no weight decay) over parameters that live in ONE flat tensor,
@@ -61,7 +63,12 @@ class FlatAdam:
             self.exp_avg.lerp_(grad, 1.0 - beta1)
             self.exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1.0 - beta2)
             step_size = self.lr / (1.0 - beta1 ** self.steps)
-            denom = torch.sqrt(self.exp_avg_sq, out=self._denom).div_(math.sqrt(1.0 - beta2 ** self.steps))
+            # sqrt of the second moment, its zeros (parameters no gradient has reached: the one-hot inputs'
+            # weights) and subnormals raised to the smallest normal float first: torch's sqrt takes a slow path
+            # on them (measured 3.5x the time on a critic's moments), and any value below that is far under
+            # half an ulp of eps, so denom = ... + eps comes out bit for bit the same.
+            denom = torch.clamp(self.exp_avg_sq, min=_SMALLEST_NORMAL, out=self._denom).sqrt_()
+            denom.div_(math.sqrt(1.0 - beta2 ** self.steps))
             self.flat.addcdiv_(self.exp_avg, denom.add_(self.eps), value=-step_size)
 
     def state_dict(self) -> dict[str, Any]:

@@ -68,6 +68,8 @@ class VariableEncoder(nn.Module):
     def __init__(self, var_dims: Sequence[int], slots: int, feature_size: int) -> None:
         super().__init__()
         self.var_dims = tuple(var_dims)
+        if not self.var_dims:
+            raise ValueError("VariableEncoder: no module type carries design variables")
         self.slots = slots
         self.feature_size = feature_size
         self.layers = nn.ModuleList(nn.Linear(n, feature_size) for n in self.var_dims)
@@ -77,9 +79,13 @@ class VariableEncoder(nn.Module):
         return self.slots * self.feature_size
 
     def forward(self, variables: torch.Tensor, types: torch.Tensor) -> torch.Tensor:
-        out = torch.zeros(variables.shape[0], self.slots, self.feature_size)
-        for t, (n, layer) in enumerate(zip(self.var_dims, self.layers, strict=True)):
-            out = out + types[..., t:t + 1] * torch.relu(layer(variables[..., :n]))
+        # The sum over types starts from the first type's term, not from zeros: the terms are >= +0, so 0 + term
+        # is the term, bit for bit, and one type (the hybrid's link) needs no sum at all.
+        terms = [types[..., t:t + 1] * torch.relu(layer(variables[..., :n]))
+                 for t, (n, layer) in enumerate(zip(self.var_dims, self.layers, strict=True))]
+        out = terms[0]
+        for term in terms[1:]:
+            out = out + term
         return out.flatten(1)
 
 
@@ -241,7 +247,10 @@ class SACLearner:
         alpha = self.log_alpha.exp().detach()
         # The critic's weights are constants of this loss: without their gradients the backward pass skips
         # the weight products it would otherwise compute and throw away (the critic's step sets fresh ones).
-        self.critic.requires_grad_(False)
+        # (Over the optimiser's list of them: Module.requires_grad_ walks the module tree, ~0.1 ms each way.)
+        critic_weights = self.critic_opt.params
+        for p in critic_weights:
+            p.requires_grad_(False)
         try:
             actor_loss = (alpha * log_prob - self.critic.min_q(x, u)).mean()
             if imitate is not None:
@@ -249,7 +258,8 @@ class SACLearner:
             self.actor_opt.zero_grad()
             actor_loss.backward()
         finally:
-            self.critic.requires_grad_(True)
+            for p in critic_weights:
+                p.requires_grad_(True)
         self.actor_opt.step()
         alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
         self.alpha_opt.zero_grad()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import math
 
 import torch
 from torch import nn
@@ -56,3 +57,24 @@ def test_a_checkpoint_of_torch_adam_resumes_exactly() -> None:
     restored = FlatAdam(copy.deepcopy(ours).parameters(), lr=1e-3)
     load_adam_state(restored, flat.state_dict())  # its own format round-trips
     assert restored.steps == 20 and torch.equal(restored.exp_avg, flat.exp_avg)
+
+
+def test_moments_at_zero_and_subnormal_step_as_torch_adam() -> None:
+    """Weights no gradient reaches (inputs that are always 0, as the one-hot arrangement's unused columns) keep a
+    zero second moment, and tiny gradients give subnormal ones: FlatAdam's fast square root of those still steps
+    bit for bit as torch's Adam."""
+    ours, theirs = _net(4), _net(4)
+    flat = FlatAdam(ours.parameters(), lr=1e-3)
+    reference = torch.optim.Adam(theirs.parameters(), lr=1e-3, foreach=True)
+    gen = torch.Generator().manual_seed(5)
+    for _ in range(60):
+        x = torch.randn(16, 7, generator=gen)
+        x[:, :3] = 0.0  # these inputs' weights never get a gradient
+        x[:, 3] *= 1e-19  # these get ~1e-20: second moments ~1e-43, subnormal
+        _step(ours, flat, x)
+        _step(theirs, reference, x)
+    v = flat.exp_avg_sq
+    assert bool((v == 0).any()) and bool(((v > 0) & (v < torch.finfo(torch.float32).tiny)).any())
+    plain = torch.sqrt(v).div_(math.sqrt(1.0 - 0.999 ** flat.steps)).add_(1e-8)  # the textbook denominator
+    assert torch.equal(flat._denom, plain)
+    assert all(torch.equal(a, b) for a, b in zip(ours.state_dict().values(), theirs.state_dict().values(), strict=True))
