@@ -14,6 +14,7 @@ import hashlib
 import io
 import json
 import os
+import platform
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -129,6 +130,21 @@ class PolicyArtifact:
         return str(self.metadata["algorithm"])
 
 
+def training_platform() -> dict[str, str]:
+    """Where a run trained: torch's version, the vector instruction set its CPU kernels used, and the CPU model.
+    The same command and seed give the same tensors only where these agree: torch's kernels round differently per
+    instruction set, and training turns one rounding into a different run (docs/BENCHMARKS.md, "a second
+    machine")."""
+    model = platform.processor() or platform.machine()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.exists():
+        for line in cpuinfo.read_text(errors="replace").splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    return {"torch": torch.__version__, "cpu_capability": torch.backends.cpu.get_cpu_capability(), "cpu": model}
+
+
 def policy_metadata(*, algorithm: str, catalog: Catalog, hyperparameters: Any, weights: Weights,
                     seed: int, episodes: int, metrics: Mapping[str, Any], command: str | None,
                     extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
@@ -150,6 +166,7 @@ def policy_metadata(*, algorithm: str, catalog: Catalog, hyperparameters: Any, w
         "metrics": dict(metrics),
         "armforge_version": __version__,
         "command": command,
+        "trained_on": training_platform(),
     }
     meta.update(extra or {})
     return meta

@@ -265,6 +265,9 @@ def test_policy_artifact_loads_with_weights_only_and_verifies(tmp_path: Path) ->
     assert meta["algorithm"] == "dqn" and meta["catalog"] == "paper-mini" and meta["command"]
     assert meta["catalog_sha256"] == load_catalog("paper-mini").sha256 and len(meta["tensor_sha256"]) == 64
     assert meta["armforge_version"] and meta["hyperparameters"] == {"hidden": [4]}
+    # where it trained: what a bit-for-bit reproduction has to match (torch's kernels round per instruction set)
+    assert meta["trained_on"]["torch"] == torch.__version__
+    assert meta["trained_on"]["cpu_capability"] == torch.backends.cpu.get_cpu_capability() and meta["trained_on"]["cpu"]
     artifact = load_policy(path)
     assert torch.equal(artifact.state_dicts["q_net"]["0.weight"], raw["state_dicts"]["q_net"]["0.weight"])
     assert len(artifact.sha256) == 64
