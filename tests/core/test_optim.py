@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 
 import torch
 from torch import nn
@@ -11,7 +12,7 @@ from torch import nn
 from armforge.rl.optim import FlatAdam, load_adam_state
 
 
-def _net(seed: int) -> nn.Module:
+def _net(seed: int) -> nn.Sequential:
     torch.manual_seed(seed)
     return nn.Sequential(nn.Linear(7, 33), nn.ReLU(), nn.Linear(33, 5), nn.ReLU(), nn.Linear(5, 1))
 
@@ -23,16 +24,28 @@ def _step(net: nn.Module, opt: object, x: torch.Tensor) -> None:
     opt.step()  # type: ignore[attr-defined]
 
 
-def test_flat_adam_steps_exactly_as_torch_adam() -> None:
-    ours, theirs = _net(0), _net(0)
+def _twins(seed: int, steps: int, inputs: Callable[[torch.Tensor], torch.Tensor] = lambda x: x,
+           ) -> tuple[nn.Sequential, FlatAdam, nn.Sequential]:
+    """Two copies of one net, stepped by FlatAdam and by torch's Adam on the same batches (passed through
+    `inputs`): (FlatAdam's net, FlatAdam, torch Adam's net)."""
+    ours, theirs = _net(seed), _net(seed)
     flat = FlatAdam(ours.parameters(), lr=1e-3)
     reference = torch.optim.Adam(theirs.parameters(), lr=1e-3, foreach=True)
-    gen = torch.Generator().manual_seed(1)
-    for _ in range(50):
-        x = torch.randn(16, 7, generator=gen)
+    gen = torch.Generator().manual_seed(seed + 1)
+    for _ in range(steps):
+        x = inputs(torch.randn(16, 7, generator=gen))
         _step(ours, flat, x)
         _step(theirs, reference, x)
-    assert all(torch.equal(a, b) for a, b in zip(ours.state_dict().values(), theirs.state_dict().values(), strict=True))
+    return ours, flat, theirs
+
+
+def _same(a: nn.Module, b: nn.Module) -> bool:
+    return all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values(), strict=True))
+
+
+def test_flat_adam_steps_exactly_as_torch_adam() -> None:
+    ours, _, theirs = _twins(0, 50)
+    assert _same(ours, theirs)
     assert not torch.equal(ours[0].weight, _net(0)[0].weight)  # it did move
 
 
@@ -53,7 +66,7 @@ def test_a_checkpoint_of_torch_adam_resumes_exactly() -> None:
     for x in batches[10:]:
         _step(ours, flat, x)
         _step(theirs, reference, x)
-    assert all(torch.equal(a, b) for a, b in zip(ours.state_dict().values(), theirs.state_dict().values(), strict=True))
+    assert _same(ours, theirs)
     restored = FlatAdam(copy.deepcopy(ours).parameters(), lr=1e-3)
     load_adam_state(restored, flat.state_dict())  # its own format round-trips
     assert restored.steps == 20 and torch.equal(restored.exp_avg, flat.exp_avg)
@@ -63,18 +76,15 @@ def test_moments_at_zero_and_subnormal_step_as_torch_adam() -> None:
     """Weights no gradient reaches (inputs that are always 0, as the one-hot arrangement's unused columns) keep a
     zero second moment, and tiny gradients give subnormal ones: FlatAdam's fast square root of those still steps
     bit for bit as torch's Adam."""
-    ours, theirs = _net(4), _net(4)
-    flat = FlatAdam(ours.parameters(), lr=1e-3)
-    reference = torch.optim.Adam(theirs.parameters(), lr=1e-3, foreach=True)
-    gen = torch.Generator().manual_seed(5)
-    for _ in range(60):
-        x = torch.randn(16, 7, generator=gen)
+
+    def inputs(x: torch.Tensor) -> torch.Tensor:
         x[:, :3] = 0.0  # these inputs' weights never get a gradient
         x[:, 3] *= 1e-19  # these get ~1e-20: second moments ~1e-43, subnormal
-        _step(ours, flat, x)
-        _step(theirs, reference, x)
+        return x
+
+    ours, flat, theirs = _twins(4, 60, inputs)
     v = flat.exp_avg_sq
     assert bool((v == 0).any()) and bool(((v > 0) & (v < torch.finfo(torch.float32).tiny)).any())
     plain = torch.sqrt(v).div_(math.sqrt(1.0 - 0.999 ** flat.steps)).add_(1e-8)  # the textbook denominator
     assert torch.equal(flat._denom, plain)
-    assert all(torch.equal(a, b) for a, b in zip(ours.state_dict().values(), theirs.state_dict().values(), strict=True))
+    assert _same(ours, theirs)
