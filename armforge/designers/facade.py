@@ -211,5 +211,5 @@ def design(goal: Task | Goal | Sequence[float] | Mapping[str, Any], weights: Wei
     else:
         evaluation = greedy_design(designer, task, weights, cache=ReachCache(checker), name=name)
     info = PolicyInfo(name, artifact.algorithm, policy.mode, artifact.sha256, str(path), designer.catalog.name,
-                      artifact.metadata.get("command"), "weights" in (artifact.metadata.get("inputs") or []))
+                      artifact.metadata.get("command"), artifact.reads_weights)
     return Design(evaluation, info)

@@ -129,6 +129,11 @@ class PolicyArtifact:
     def algorithm(self) -> str:
         return str(self.metadata["algorithm"])
 
+    @property
+    def reads_weights(self) -> bool:
+        """Whether its networks read the design's weights (metadata "inputs" lists "weights")."""
+        return "weights" in (self.metadata.get("inputs") or [])
+
 
 def training_platform() -> dict[str, str]:
     """Where a run trained: torch's version, the vector instruction set its CPU kernels used, and the CPU model.

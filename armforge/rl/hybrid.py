@@ -203,7 +203,7 @@ class HybridPolicy:
         except TypeError as exc:
             raise PolicyError(f"{artifact.path}: hybrid hyperparameters do not match this armforge ({exc})") from None
         max_modules = int(meta.get("max_modules", catalog.max_modules))
-        conditioned = "weights" in (meta.get("inputs") or [])
+        conditioned = artifact.reads_weights
         layout = Layout(max_modules, len(catalog), continuous_link(catalog)[0], conditioned, cfg.azimuth_invariant)
         q_net, sac = new_networks(cfg, layout, 0)
         try:

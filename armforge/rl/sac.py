@@ -83,10 +83,7 @@ class VariableEncoder(nn.Module):
         # is the term, bit for bit, and one type (the hybrid's link) needs no sum at all.
         terms = [types[..., t:t + 1] * torch.relu(layer(variables[..., :n]))
                  for t, (n, layer) in enumerate(zip(self.var_dims, self.layers, strict=True))]
-        out = terms[0]
-        for term in terms[1:]:
-            out = out + term
-        return out.flatten(1)
+        return sum(terms[1:], start=terms[0]).flatten(1)
 
 
 @dataclass(frozen=True)
