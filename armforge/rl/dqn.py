@@ -25,6 +25,7 @@ weight setting.
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import math
 from collections.abc import Sequence
@@ -61,6 +62,7 @@ from armforge.rl.networks import ConditionedQNet
 from armforge.rl.optim import FlatAdam
 from armforge.rl.reach_process import reach_source
 from armforge.rl.rollout import Screen, greedy_rollout, rollout_objective
+from armforge.rl.selection import Shortlist, selected_from, selection_goals
 from armforge.rl.tasks import (
     GOAL_FEATURES,
     TASK_FEATURES,
@@ -477,14 +479,6 @@ def greedy_score(policy: DQNPolicy, reach: TaskReachSource, goals: Sequence[Sequ
             "objective_default": float(np.mean(default_objectives))}
 
 
-def selection_goals(n: int) -> list[list[float]]:
-    """The first `n` goals of the validation stream (armforge.experiments.streams: never a training or a test
-    goal), where a run chooses its greedy policy."""
-    from armforge.experiments.streams import stream  # the evaluation streams live with the experiments
-
-    return [[float(v) for v in g] for g in stream("validation").goals(n)]
-
-
 def episode_record(episode: Episode, finished: int, temperature: float) -> dict[str, Any]:
     """The metrics line of a finished episode (shared with the hybrid)."""
     info = episode.info
@@ -573,8 +567,8 @@ class _Run:
         self.finished, self.total_steps = 0, 0
         self.pending: list[Episode] = []  # episodes the last vector step ended, not yet recorded
         self.validation: list[dict[str, Any]] | None = None
-        self.best_greedy: dict[str, Any] | None = None
-        """With select_goals: the best greedy score so far, its episode and a copy of the net's state."""
+        self.shortlist = Shortlist(config.select_shortlist, selection_key)
+        """With select_goals: the best greedy scores so far, their episodes and copies of the net's state."""
         self.selection = selection_goals(config.select_goals) if config.select_goals else []
         if resume:
             self._resume()
@@ -600,7 +594,9 @@ class _Run:
         self.stats.load(state["stats"])
         self.finished, self.total_steps = int(state["episode"]), int(state["total_steps"])
         self.validation = state["validation"]
-        self.best_greedy = state.get("best_greedy")
+        old = state.get("best_greedy")  # a checkpoint from before the shortlist: its one best net
+        self.shortlist.load(state.get("shortlist") or ([{**{k: v for k, v in old.items() if k != "q_net"},
+                                                          "networks": {"q_net": old["q_net"]}}] if old else []))
         self.vector.load(state["vector"], lambda _env, action, _u: action)
         self.pending = [_restore_episode(e) for e in state["pending"]]
 
@@ -613,7 +609,7 @@ class _Run:
             "target_net": learner.target_net.state_dict(), "optimizer": learner.optimizer.state_dict(),
             "buffer": learner.buffer.state(), "gradient_steps": learner.gradient_steps,
             "last_loss": learner.last_loss, "rng": numpy_rng_state(self.rng), "stats": self.stats.state(),
-            "validation": self.validation, "best_greedy": self.best_greedy, "vector": self.vector.state(),
+            "validation": self.validation, "shortlist": self.shortlist.state(), "vector": self.vector.state(),
             "pending": [_saved_episode(e) for e in self.pending]})
         self.metrics.flush()
 
@@ -640,8 +636,9 @@ class _Run:
             with contextlib.suppress(Exception):  # the error on its way out is the one to see
                 updating.close()
         self.checkpoint()
+        best_greedy = self._choose()
         self.metrics.close()
-        return self._finish(stopped, timer, command)
+        return self._finish(stopped, timer, command, best_greedy)
 
     def _store(self, episode: Episode) -> None:
         """The episode and its hindsight copies (other tasks, other weights) into the replay."""
@@ -687,10 +684,26 @@ class _Run:
         score = greedy_score(DQNPolicy(learner.q_net, self.cat, max_modules=self.slots), self.reach, self.selection)
         learner.q_net.train()
         self.metrics.write({"episode": self.finished, "greedy_selection": score})
-        best = self.best_greedy
-        if best is None or selection_key(score) > selection_key(best):
-            self.best_greedy = {"episode": self.finished, **score,
-                                "q_net": {k: v.detach().clone() for k, v in learner.q_net.state_dict().items()}}
+        self.shortlist.offer(self.finished, score, lambda: {
+            "q_net": {k: v.detach().clone() for k, v in learner.q_net.state_dict().items()}})
+
+    def _choose(self) -> dict[str, Any] | None:
+        """The chosen greedy net (with select_goals), the shortlist scored again on the further goals."""
+        if self.shortlist.best is None:
+            return None
+        config = self.config
+        more = selection_goals(config.select_more_goals, skip=config.select_goals) if config.select_more_goals else []
+
+        def score_more(networks: dict[str, Any]) -> dict[str, Any]:
+            net = copy.deepcopy(self.learner.q_net)
+            net.load_state_dict(networks["q_net"])
+            return greedy_score(DQNPolicy(net, self.cat, max_modules=self.slots), self.reach, more)
+
+        chosen, rescored = self.shortlist.choose(len(self.selection), score_more, len(more))
+        for pooled_score in rescored:
+            self.metrics.write({"episode": self.finished, "greedy_rescored": pooled_score,
+                                "goals": len(self.selection) + len(more)})
+        return {**chosen, "goals": len(self.selection) + len(more)}
 
     def _vector_step(self, updating: Updates) -> None:
         """One action in every active environment: the actions first, then the gradient steps start, then the
@@ -734,7 +747,8 @@ class _Run:
                 actions.append((i, int(valid[rng.choice(len(valid), p=probs / probs.sum())])))
         return actions
 
-    def _finish(self, stopped: bool, timer: Timer, command: str | None) -> TrainResult:
+    def _finish(self, stopped: bool, timer: Timer, command: str | None,
+                best_greedy: dict[str, Any] | None) -> TrainResult:
         """The run's summary and its policy file."""
         validation = self.validation
         summary = {"episodes": self.finished, **self.reach.counters(),
@@ -750,13 +764,13 @@ class _Run:
                 extra={"max_modules": self.slots, "tolerance_m": self.config.tolerance_m, "inputs": INPUTS, **extra}))
 
         save(self.policy_path, self.learner.q_net.state_dict(), self.finished, summary)
-        if self.best_greedy is not None:
-            chosen = {k: v for k, v in self.best_greedy.items() if k != "q_net"}
+        if best_greedy is not None:
+            chosen = {k: v for k, v in best_greedy.items() if k not in ("networks", "goals")}
             summary["greedy_selection"] = chosen
-            save(self.policy_path.with_name(BEST_GREEDY_NAME), self.best_greedy["q_net"], int(chosen["episode"]),
-                 {"greedy_selection": chosen, "selection_goals": len(self.selection)},
-                 selected_from=f"{self.finished} episodes of the run; the net after episode {chosen['episode']}, "
-                               "the best greedy score on the validation stream")
+            save(self.policy_path.with_name(BEST_GREEDY_NAME), best_greedy["networks"]["q_net"],
+                 int(chosen["episode"]), {"greedy_selection": chosen, "selection_goals": best_greedy["goals"]},
+                 selected_from=selected_from(self.finished, chosen, len(self.selection), self.config.select_shortlist,
+                                             best_greedy["goals"] - len(self.selection)))
         return TrainResult(ALGORITHM, self.policy_path, self.checkpoint_path, self.metrics_path, self.finished,
                            stopped, summary)
 

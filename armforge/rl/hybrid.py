@@ -52,7 +52,7 @@ from armforge.rl.artifacts import (
     save_policy,
 )
 from armforge.rl.configs import HybridConfig, make_config
-from armforge.rl.dqn import BEST_GREEDY_NAME, SELECTION_SUCCESS, masked, selection_goals
+from armforge.rl.dqn import BEST_GREEDY_NAME, SELECTION_SUCCESS, masked
 from armforge.rl.envs.hybrid import SLOT_VARIABLES, HybridArmEnv, clip_link_values, encode_variables, hybrid_mask
 from armforge.rl.envs.link_design import continuous_link
 from armforge.rl.envs.modular import VALIDATION_GOALS_M, encode
@@ -71,6 +71,7 @@ from armforge.rl.sac import (
     single_thread,
     to_bounds,
 )
+from armforge.rl.selection import Shortlist, selected_from, selection_goals
 from armforge.rl.tasks import WEIGHT_FEATURES, WeightMix, cost_bound, reward_scale, weight_features
 from armforge.rl.training import METRICS_NAME, Callback, MetricsLog, Progress, RecentStats, Timer, TrainResult
 from armforge.task import Task
@@ -497,8 +498,8 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
                           conditioned=conditioned, azimuth_invariant=cfg.azimuth_invariant)
     demonstrations = Demonstrations(cat, checker, layout) if cfg.demo_share > 0 else None
     selection = selection_goals(cfg.select_goals) if cfg.select_goals else []
-    best_greedy: dict[str, Any] | None = None
-    """With select_goals: the best greedy score so far, its episode and copies of the networks."""
+    shortlist = Shortlist(cfg.select_shortlist, selection_key)
+    """With select_goals: the best greedy scores so far, their episodes and copies of the networks."""
     stats = RecentStats(cfg.stats_window)
     out_dir.mkdir(parents=True, exist_ok=True)
     checkpoint_path, metrics_path = out_dir / CHECKPOINT_NAME, out_dir / METRICS_NAME
@@ -515,7 +516,7 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
         episode, total_steps, validation = int(state["episode"]), int(state["total_steps"]), state["validation"]
         if demonstrations is not None and state.get("demonstrations"):
             demonstrations.restore(state["demonstrations"])
-        best_greedy = state.get("best_greedy")
+        shortlist.load(state.get("shortlist") or ([state["best_greedy"]] if state.get("best_greedy") else []))
     metrics = MetricsLog(metrics_path, resume_from_episode=episode if resume else None)
 
     def checkpoint() -> None:
@@ -526,7 +527,7 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
             "rng": numpy_rng_state(rng), "env_rng": numpy_rng_state(env.np_random),
             "torch_rng": generator.get_state(), "stats": stats.state(), "validation": validation,
             "demonstrations": None if demonstrations is None else demonstrations.metadata(),
-            "best_greedy": best_greedy})
+            "shortlist": shortlist.state()})
 
     timer = Timer()
     stopped = False
@@ -611,10 +612,9 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
         if selection and (episode % cfg.select_every == 0 or episode == episodes):
             score = greedy_score(policy, env, selection, weights)
             metrics.write({"episode": episode, "greedy_selection": score})
-            if best_greedy is None or selection_key(score) > selection_key(best_greedy):
-                best_greedy = {"episode": episode, **score, "networks": {
-                    "q_net": {k: v.detach().clone() for k, v in learner.q_net.state_dict().items()},
-                    "actor": {k: v.detach().clone() for k, v in learner.sac.actor.state_dict().items()}}}
+            shortlist.offer(episode, score, lambda: {
+                "q_net": {k: v.detach().clone() for k, v in learner.q_net.state_dict().items()},
+                "actor": {k: v.detach().clone() for k, v in learner.sac.actor.state_dict().items()}})
         progress = Progress(
             algorithm=ALGORITHM, episode=episode, total_episodes=episodes, mean_reward=stats.mean_reward,
             success_rate=stats.success_rate, episodes_per_s=timer.rate, elapsed_s=timer.elapsed_s,
@@ -626,6 +626,21 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
             stopped = episode < episodes
             break
     checkpoint()
+    best_greedy = None
+    more = selection_goals(cfg.select_more_goals, skip=cfg.select_goals) if cfg.select_more_goals else []
+    if shortlist.best is not None:
+
+        def score_more(networks: dict[str, Any]) -> dict[str, float]:
+            q_net, sac = new_networks(cfg, layout, 0)
+            q_net.load_state_dict(networks["q_net"])
+            sac.actor.load_state_dict(networks["actor"])
+            return greedy_score(HybridPolicy(q_net, sac.actor, cat, max_modules=env.max_modules, weights=weights,
+                                             conditioned=conditioned, azimuth_invariant=cfg.azimuth_invariant),
+                                env, more, weights)
+
+        best_greedy, rescored = shortlist.choose(len(selection), score_more, len(more))
+        for pooled_score in rescored:
+            metrics.write({"episode": episode, "greedy_rescored": pooled_score, "goals": len(selection) + len(more)})
     metrics.close()
     checker.close()
     summary: dict[str, Any] = {
@@ -645,9 +660,10 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
         summary["greedy_selection"] = chosen
         save_policy(out_dir / BEST_GREEDY_NAME, best_greedy["networks"], policy_metadata(
             algorithm=ALGORITHM, catalog=cat, hyperparameters=cfg, weights=weights, seed=seed,
-            episodes=int(chosen["episode"]), metrics={"greedy_selection": chosen, "selection_goals": len(selection)},
-            command=command, extra={**meta_extra, "selected_from": f"{episode} episodes of the run; the networks after "
-                                    f"episode {chosen['episode']}, the best greedy score on the validation stream"}))
+            episodes=int(chosen["episode"]),
+            metrics={"greedy_selection": chosen, "selection_goals": len(selection) + len(more)},
+            command=command, extra={**meta_extra, "selected_from": selected_from(
+                episode, chosen, len(selection), cfg.select_shortlist, len(more))}))
     return TrainResult(ALGORITHM, policy_path, checkpoint_path, metrics_path, episode, stopped, summary)
 
 

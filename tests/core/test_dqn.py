@@ -367,3 +367,44 @@ def test_a_run_that_selects_a_greedy_policy_writes_the_best_net_and_the_same_pol
     long_arm = {"success": 0.99, "per_weights": [0.99] * 5, "objective_default": 0.52}
     short = {"success": 0.90, "per_weights": [0.95, 0.97, 0.9, 0.85, 0.83], "objective_default": 0.70}
     assert selection_key(long_arm) < selection_key(good) and selection_key(short) < selection_key(long_arm)
+
+
+def test_a_shortlisted_net_is_chosen_on_the_further_goals_too(tmp_path: Path) -> None:
+    """select_shortlist + select_more_goals: the kept nets are scored on the next validation goals at the end;
+    best-greedy.pt is the best pooled over both sets (the metrics log each), policy.pt is unchanged."""
+    from armforge.rl.dqn import BEST_GREEDY_NAME, selection_key
+
+    plain = _train(tmp_path / "plain", 30, seed=3)
+    chosen = _train(tmp_path / "select", 30, seed=3, select_goals=3, select_every=10, select_shortlist=2,
+                    select_more_goals=2)
+    a, b = _weights(plain.policy_path), _weights(chosen.policy_path)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    lines = [json.loads(x) for x in chosen.metrics_path.read_text().splitlines()]
+    rescored = [x["greedy_rescored"] for x in lines if "greedy_rescored" in x]
+    assert len(rescored) == 2 and all(x["goals"] == 5 for x in lines if "greedy_rescored" in x)
+    artifact = load_policy(chosen.policy_path.with_name(BEST_GREEDY_NAME))
+    picked = artifact.metadata["metrics"]["greedy_selection"]
+    assert artifact.metadata["metrics"]["selection_goals"] == 5 and artifact.metadata["episodes"] == picked["episode"]
+    assert selection_key(picked) == max(selection_key(s) for s in rescored)
+    assert len(picked["per_weights"]) == len(picked["first_goals"]["per_weights"])
+    assert isinstance(DQNPolicy.from_artifact(artifact), DQNPolicy)
+    with pytest.raises(ConfigError, match="select_shortlist"):
+        DQNConfig(select_more_goals=10)
+
+
+def test_a_checkpoint_from_before_the_shortlist_resumes_with_its_best_net(tmp_path: Path) -> None:
+    """A checkpoint written before the shortlist kept one "best_greedy" (with its "q_net"); resuming takes it as
+    the shortlist's one entry, so the run's best-greedy.pt can still be that net."""
+    from armforge.rl.artifacts import load_checkpoint, save_checkpoint
+    from armforge.rl.dqn import BEST_GREEDY_NAME
+
+    first = _train(tmp_path / "run", 20, seed=3, select_goals=3, select_every=10, checkpoint_every=10)
+    state = load_checkpoint(first.checkpoint_path)
+    (entry,) = state.pop("shortlist")
+    state["best_greedy"] = {**{k: v for k, v in entry.items() if k != "networks"}, "q_net": entry["networks"]["q_net"]}
+    save_checkpoint(first.checkpoint_path, state)
+    resumed = _train(tmp_path / "run", 20, seed=3, select_goals=3, select_every=10, checkpoint_every=10, resume=True)
+    artifact = load_policy(resumed.policy_path.with_name(BEST_GREEDY_NAME))
+    assert artifact.metadata["episodes"] == entry["episode"]
+    got = artifact.state_dicts["q_net"]
+    assert all(torch.equal(got[k], entry["networks"]["q_net"][k]) for k in got)

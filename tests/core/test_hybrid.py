@@ -310,6 +310,48 @@ def test_greedy_selection_writes_the_best_scoring_networks_and_leaves_the_run_al
     design((0.3, 0.1, 0.2), policy=PolicySpec(tmp_path / "sel" / BEST_GREEDY_NAME, "greedy"))
 
 
+@pytest.mark.slow
+def test_a_shortlist_is_scored_again_on_further_validation_goals_and_the_best_there_is_written(
+        tmp_path: Path) -> None:
+    """select_shortlist keeps the best-scoring copies; at the end each is scored on the next select_more_goals
+    validation goals and best-greedy.pt holds the best over all of them: its networks are the chosen episode's
+    (the run's last copy is policy.pt's), and policy.pt is still the run's without selection."""
+    import json
+
+    from armforge.rl.dqn import BEST_GREEDY_NAME
+    from armforge.rl.hybrid import selection_key
+
+    plain = _run(tmp_path / "plain", 30)
+    result = train("hybrid", catalog="hebi-x", episodes=30, seed=0, out_dir=tmp_path / "sel",
+                   hyperparameters={**TINY, "select_goals": 4, "select_every": 10, "select_shortlist": 3,
+                                    "select_more_goals": 4})
+    final = load_policy(result.policy_path).state_dicts
+    assert all(torch.equal(plain[n][k], final[n][k]) for n in plain for k in plain[n])
+    lines = [json.loads(x) for x in result.metrics_path.read_text().splitlines()]
+    rescored = [x["greedy_rescored"] for x in lines if "greedy_rescored" in x]
+    assert sorted(s["episode"] for s in rescored) == [10, 20, 30] and all(x["goals"] == 8 for x in lines
+                                                                         if "greedy_rescored" in x)
+    best = load_policy(tmp_path / "sel" / BEST_GREEDY_NAME)
+    chosen = best.metadata["metrics"]["greedy_selection"]
+    assert best.metadata["metrics"]["selection_goals"] == 8
+    assert selection_key(chosen) == max(selection_key(s) for s in rescored)
+    first = {x["episode"]: x["greedy_selection"] for x in lines if "greedy_selection" in x}
+    assert chosen["first_goals"] == first[chosen["episode"]]
+    if chosen["episode"] == 30:
+        assert all(torch.equal(final[n][k], best.state_dicts[n][k]) for n in final for k in final[n])
+    else:
+        assert any(not torch.equal(final[n][k], best.state_dicts[n][k]) for n in final for k in final[n])
+    assert "the best on goals 0-8" in best.metadata["selected_from"]
+
+
+def test_a_shortlist_or_further_goals_without_selection_goals_is_refused() -> None:
+    with pytest.raises(ConfigError, match="select_shortlist"):
+        HybridConfig(select_more_goals=100)
+    with pytest.raises(ConfigError, match="select_shortlist"):
+        HybridConfig(select_shortlist=3)
+    assert HybridConfig(select_goals=100, select_shortlist=3, select_more_goals=100).select_shortlist == 3
+
+
 def test_q_values_run_on_one_torch_thread_and_leave_the_setting_alone(tmp_path: Path, monkeypatch) -> None:
     """The search asks a hybrid for Q-values thousands of times per design: each call runs on one torch thread
     (the pool made these tiny products ~50x slower on a loaded machine) and restores the caller's setting."""
