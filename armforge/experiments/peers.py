@@ -384,6 +384,13 @@ def beats(comparison: dict[str, Any]) -> bool:
     return comparison["success"][1] > 0 and comparison["objective"][1] > 0
 
 
+def success_ceiling(run: BenchmarkRun, peer: str) -> tuple[float, float, float]:
+    """The paired success difference (mean, low, high) a designer reaching every goal of the run would have
+    against `peer`: when its low end is not above 0, no designer can beat that peer on success by `beats` here."""
+    reached = np.array([o.reached for o in run.outcomes[peer]], float)
+    return paired_difference_ci(np.ones_like(reached), reached)
+
+
 def comparison_lines(run: BenchmarkRun) -> list[str]:
     """One line per (ours, peer) pair present in the run: the paired differences and the per-goal counts."""
     lines = []
@@ -489,6 +496,13 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
         lines += ["", f"Target 3 (ours beats both peers on success and mean F at the same episode budget; judged on "
                       f"`{SAME_BUDGET}`, the one of ours trained for the same {PEER_EPISODES:,} episodes with the same "
                       f"seed, by paired 95 % intervals above 0): **{'met' if met else 'not met'}** in this run."]
+        for peer, _ in same:
+            d, low, high = success_ceiling(run, peer)
+            if low <= 0:
+                misses = sum(not o.reached for o in run.outcomes[peer])
+                lines += ["", f"On success this rule cannot be met against {peer} on these goals: it misses {misses} "
+                              f"of {len(run.goals)}, so even a designer reaching every goal would differ by "
+                              f"{100 * d:+.1f} points [{100 * low:+.1f}, {100 * high:+.1f}], an interval not above 0."]
     return "\n".join(lines) + "\n"
 
 

@@ -30,6 +30,7 @@ from armforge.experiments.peers import (
     make_model,
     report,
     same_budget_dir,
+    success_ceiling,
     train_peer,
     training_env,
 )
@@ -156,6 +157,23 @@ def test_the_report_says_whether_ours_beats_the_peers(tmp_path: Path, monkeypatc
         comparison_lines(tie)[0]
     shipped_only = run_of({"dqn": ours, "sb3-dqn": peer, "maskable-ppo": peer})  # the shipped DQN trained 6,000
     assert "Target 3" not in report(shipped_only, "cmd", table(shipped_only.rows))
+    assert "cannot be met" not in text
+
+
+def test_the_report_says_when_no_designer_could_beat_a_peer_on_success() -> None:
+    """A peer that misses 1 of 60 goals cannot be beaten on success by paired intervals above 0: even reaching
+    every goal gives +1.7 points with a low end of 0. One that misses 20 can be."""
+    n = 60
+    ours = [(True, 0.6, f"arm{g}") for g in range(n)]
+    near = [(g != 0, 0.5, "one-arm") for g in range(n)]
+    far = [(g % 3 != 0, 0.5, "one-arm") for g in range(n)]
+    run = run_of({SAME_BUDGET: ours, "sb3-dqn": far, "maskable-ppo": near})
+    d, low, _ = success_ceiling(run, "maskable-ppo")
+    assert d == pytest.approx(1 / 60) and low == 0.0 and success_ceiling(run, "sb3-dqn")[1] > 0
+    text = report(run, "cmd", table(run.rows))
+    assert "**not met**" in text
+    assert "cannot be met against maskable-ppo on these goals: it misses 1 of 60" in text
+    assert "against sb3-dqn on these" not in text
 
 
 @pytest.mark.parametrize("name", PEERS)
