@@ -178,11 +178,12 @@ def default_policy_paths(catalog: Catalog) -> dict[str, Path]:
 
 def build_designers(catalog: Catalog, weights: Weights, budget: int, names: Sequence[str],
                     policies: Mapping[str, Path], proofs: list[bool] | None = None,
-                    exact_config: ExactConfig | None = None, progress: Callable[[str], None] | None = None
-                    ) -> tuple[dict[str, DesignFn], dict[str, str]]:
+                    exact_config: ExactConfig | None = None, progress: Callable[[str], None] | None = None,
+                    peer_seed: int = 0) -> tuple[dict[str, DesignFn], dict[str, str]]:
     """({name: design function} for the available designers, {name: why unavailable} for the rest).
 
-    `proofs` collects, per exact-search call, whether it proved optimality.
+    `proofs` collects, per exact-search call, whether it proved optimality; `peer_seed` is the training seed of
+    the peers and of dqn-same-budget.
     """
     proofs = proofs if proofs is not None else []
     fns: dict[str, DesignFn] = {}
@@ -209,12 +210,13 @@ def build_designers(catalog: Catalog, weights: Weights, budget: int, names: Sequ
         elif name in PEERS:  # SB3 / sb3-contrib, trained on first use and cached (armforge/experiments/peers.py)
             from armforge.experiments.peers import load_or_train
 
-            fns[name] = _peer_fn(load_or_train(name, catalog, progress=progress), weights)
+            fns[name] = _peer_fn(load_or_train(name, catalog, seed=peer_seed, progress=progress), weights)
         elif name == SAME_BUDGET:  # our DQN at the peers' budget, trained on first use and cached beside them
             from armforge.designers.facade import load_designer
             from armforge.experiments.peers import ours_same_budget
 
-            fns[name] = _greedy_fn(load_designer(ours_same_budget(catalog, progress=progress), catalog)[0], weights)
+            policy_path = ours_same_budget(catalog, seed=peer_seed, progress=progress)
+            fns[name] = _greedy_fn(load_designer(policy_path, catalog)[0], weights)
         elif name in ("dqn", "hybrid", "policy-search"):
             # policy-search is the shipped default designer: the DQN guiding the search (DEFAULT_DESIGNERS)
             kinds = [name] if name != "policy-search" else ["dqn", "hybrid"]
@@ -301,6 +303,8 @@ class BenchmarkRun:
     suite: str | None = None
     """The task suite run (None: goals of a goal stream)."""
     tasks: list[Task] = field(default_factory=list)
+    peer_seed: int = 0
+    """The training seed of the peers and of dqn-same-budget (`--peer-seed`)."""
 
 
 def parse_designers(text: str | None) -> list[str]:
@@ -318,11 +322,13 @@ def parse_designers(text: str | None) -> list[str]:
 def run_benchmark(catalog: str | Catalog, *, goals: int, seed: int, budget: int = DEFAULT_BUDGET,
                   stream_name: str = DEFAULT_STREAM, designers: Sequence[str] | None = None,
                   policies: Mapping[str, Path] | None = None, weights: Weights | None = None,
-                  progress: Callable[[str], None] | None = None, suite: str | None = None) -> BenchmarkRun:
+                  progress: Callable[[str], None] | None = None, suite: str | None = None,
+                  peer_seed: int = 0) -> BenchmarkRun:
     """Run the designers on the first `goals` goals of the stream `stream_name` (with `suite`: the first
     `goals` tasks of that suite in the stream); rows in DESIGNERS order.
 
-    `seed` seeds the IK restarts and the GA / random search, not the goals or tasks.
+    `seed` seeds the IK restarts and the GA / random search, not the goals or tasks; `peer_seed` is the
+    training seed of the peers and of dqn-same-budget.
     """
     if isinstance(goals, bool) or not isinstance(goals, int) or goals < 1:
         raise ConfigError(f"--goals must be at least 1 (got {goals})")
@@ -334,12 +340,16 @@ def run_benchmark(catalog: str | Catalog, *, goals: int, seed: int, budget: int 
     names = list(designers) if designers is not None else list(DESIGNERS)
     parse_designers(",".join(names))
     weights = weights or DEFAULT_WEIGHTS
+    if peer_seed < 0:
+        raise ConfigError(f"--peer-seed must not be negative (got {peer_seed})")
+    if peer_seed and not set(names) & {*PEERS, SAME_BUDGET}:
+        raise ConfigError("--peer-seed is the peers' training seed: use it with --peers")
     if suite is not None and set(names) & {*PEERS, SAME_BUDGET}:
         raise ConfigError("--peers: the peers design for one goal, not for a task suite (leave out --suite)")
     proofs: list[bool] = []
     exact_config = ExactConfig(max_checks=SUITE_EXACT_CHECKS) if suite is not None else None
     fns, missing = build_designers(cat, weights, budget, names, policies or default_policy_paths(cat), proofs,
-                                   exact_config, progress)
+                                   exact_config, progress, peer_seed)
     tasks: list[Task] = []
     if suite is not None:
         from armforge.experiments.suites import generate, stream_seed
@@ -381,7 +391,7 @@ def run_benchmark(catalog: str | Catalog, *, goals: int, seed: int, budget: int 
         else:
             rows.append(unavailable(name, missing.get(name, "not run")))
     return BenchmarkRun(cat.name, stream_name, seed, budget, goal_list, rows, outcomes,
-                        time.perf_counter() - start, suite, tasks)
+                        time.perf_counter() - start, suite, tasks, peer_seed)
 
 
 # ------------------------------------------------------------------------------------------- output
@@ -555,10 +565,12 @@ def run_from_cli(args: argparse.Namespace) -> int:
     suite = getattr(args, "suite", None)
     catalog = args.catalog or ("hebi-x" if suite is not None or with_peers else "paper-mini")
     run = run_benchmark(catalog, goals=int(args.goals), seed=int(args.seed), budget=budget,
-                        stream_name=args.stream, designers=names, progress=progress, suite=suite, weights=weights)
+                        stream_name=args.stream, designers=names, progress=progress, suite=suite, weights=weights,
+                        peer_seed=int(getattr(args, "peer_seed", 0)))
     command = (f"armforge bench designers {f'--suite {run.suite} ' if run.suite else ''}--catalog {catalog} "
                f"--stream {run.stream} --goals {args.goals} --seed {args.seed} --budget {budget}"
                + (f" --designers {args.designers}" if args.designers else "") + (" --peers" if with_peers else "")
+               + (f" --peer-seed {run.peer_seed}" if run.peer_seed else "")
                + (f" --w-joints {weights.joints:g} --w-mass {weights.mass:g}" if weights != DEFAULT_WEIGHTS else ""))
     if weights != DEFAULT_WEIGHTS:
         print(f"weights: w_J = {weights.joints:g} per joint, w_M = {weights.mass:g} per kg")

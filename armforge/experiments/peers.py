@@ -422,13 +422,14 @@ def _resolved(low: float, high: float) -> str:
     return "higher" if low > 0 else ("lower" if high < 0 else "not resolved")
 
 
-def _ours_training(catalog: str, kind: str) -> str:
+def _ours_training(catalog: str, kind: str, seed: int) -> str:
     from armforge.designers import shipped_policy_path
     from armforge.errors import ArmforgeError
     from armforge.rl.artifacts import POLICY_NAME, load_policy
 
     same = kind == SAME_BUDGET
-    path = same_budget_dir(load_catalog(catalog)) / POLICY_NAME if same else shipped_policy_path(f"{catalog}-{kind}")
+    path = (same_budget_dir(load_catalog(catalog), seed=seed) / POLICY_NAME if same
+            else shipped_policy_path(f"{catalog}-{kind}"))
     try:
         metrics = load_policy(path).metadata
     except (OSError, ValueError, ArmforgeError):
@@ -454,9 +455,10 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
              f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min) at the end "
              f"({time.strftime('%Y-%m-%d')}). The peers (armforge/experiments/peers.py) trained on ModularArm-v0 in "
              f"its plain mode (one goal, default weights; our reach check), training-stream goals (seed "
-             f"{PEER_SEED}), {PEER_EPISODES:,} episodes counted as episodes; they design by their greedy rollout "
+             f"{run.peer_seed}), {PEER_EPISODES:,} episodes counted as episodes; they design by their greedy rollout "
              "under the action mask, one reach check per goal. Of ours, `dqn-same-budget` is the like-for-like row "
-             f"(`armforge train dqn` with its defaults for the same {PEER_EPISODES:,} episodes and seed {PEER_SEED}, "
+             f"(`armforge train dqn` with its defaults for the same {PEER_EPISODES:,} episodes and seed "
+             f"{run.peer_seed}, "
              "on ModularArm-v0 conditioned on sampled weights and a mix of tasks, plus hindsight relabelling and "
              "500 uniform episodes; cached beside the peers); `dqn` is the shipped DQN (6,000 episodes of the same "
              "trainer); `hybrid` is the shipped hybrid (HybridArm-v0, continuous links), taught by the default "
@@ -473,15 +475,16 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
              "|---|---|---|---|---|---|---|---|"]
     for kind in ("dqn", SAME_BUDGET, "hybrid"):
         if kind in run.outcomes:
-            lines.append(_ours_training(run.catalog, kind))
+            lines.append(_ours_training(run.catalog, kind, run.peer_seed))
     peer_rows = [r for r in run.rows if r.designer in PEERS]
     for row in peer_rows:
-        s = cached_summary(row.designer, run.catalog)
+        s = cached_summary(row.designer, run.catalog, seed=run.peer_seed)
         lines.append(f"| {row.designer} | {'SB3 DQN' if row.designer == SB3_DQN else 'sb3-contrib MaskablePPO'} "
                      f"| {s.get('episodes', 'n/a')} | {s.get('steps', 'n/a')} | {s.get('wall_s', 'n/a')} "
                      f"| {s.get('cpu_s', 'n/a')} | {s.get('load_average', 'n/a')} "
                      f"| {_percent(s.get('success_last_100'))} |")
-    invalid = cached_summary(SB3_DQN, run.catalog).get("invalid_actions") if SB3_DQN in run.outcomes else None
+    invalid = (cached_summary(SB3_DQN, run.catalog, seed=run.peer_seed).get("invalid_actions")
+               if SB3_DQN in run.outcomes else None)
     if invalid is not None:
         lines += ["", f"SB3 DQN cannot mask: during training it chose a forbidden module {invalid} times, each "
                       "ending its episode as a failed design (reward -1, the env's rule); its greedy designs are "

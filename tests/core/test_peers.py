@@ -160,6 +160,22 @@ def test_the_report_says_whether_ours_beats_the_peers(tmp_path: Path, monkeypatc
     assert "cannot be met" not in text
 
 
+def test_the_report_names_the_peers_training_seed_and_a_peer_seed_needs_the_peers() -> None:
+    import dataclasses
+
+    from armforge.experiments.harness import run_benchmark
+
+    n = 10
+    run = dataclasses.replace(run_of({SAME_BUDGET: [(True, 0.6, "a")] * n, "sb3-dqn": [(True, 0.5, "b")] * n}),
+                              peer_seed=2)
+    text = report(run, "cmd", table(run.rows))
+    assert "training-stream goals (seed 2)" in text and "episodes and seed 2," in text
+    with pytest.raises(ConfigError, match="--peer-seed is the peers' training seed"):
+        run_benchmark("hebi-x", goals=1, seed=0, designers=["exact"], peer_seed=1)
+    with pytest.raises(ConfigError, match="--peer-seed must not be negative"):
+        run_benchmark("hebi-x", goals=1, seed=0, designers=["sb3-dqn"], peer_seed=-1)
+
+
 def test_the_report_says_when_no_designer_could_beat_a_peer_on_success() -> None:
     """A peer that misses 1 of 60 goals cannot be beaten on success by paired intervals above 0: even reaching
     every goal gives +1.7 points with a low end of 0. One that misses 20 can be."""
