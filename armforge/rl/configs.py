@@ -269,7 +269,8 @@ class _DQNFields:
     select_every: Annotated[int, at_least(1)] = 500
     """Episodes between those scorings (one is always made at the end)."""
     select_shortlist: Annotated[int, between(1, 50)] = 1
-    """With select_goals: copies of the net kept, the best-scoring ones (armforge.rl.selection.Shortlist)."""
+    """With select_goals (no effect without): copies of the net kept, the best-scoring ones
+    (armforge.rl.selection.Shortlist)."""
     select_more_goals: Annotated[int, between(0, 1000)] = 0
     """With select_goals: the kept copies are scored again at the end of the run on the next `select_more_goals`
     validation goals, and best-greedy.pt is the best on all of them together. 0: the best on the first ones."""
@@ -284,8 +285,6 @@ class DQNConfig(TaskMixConfig, _DQNFields):
         check_fields(self)
         require(self.temperature_min <= self.temperature_start, "temperature_min",
                 "must be at most temperature_start")
-        require(self.select_goals > 0 or (self.select_shortlist == 1 and self.select_more_goals == 0),
-                "select_shortlist", "and select_more_goals need select_goals")
 
     def temperature(self, episode: int) -> float:
         """Boltzmann temperature at an episode index (0-based)."""
@@ -447,7 +446,8 @@ class _HybridFields:
     select_every: Annotated[int, at_least(1)] = 500
     """Episodes between those scorings (one is always made at the end)."""
     select_shortlist: Annotated[int, between(1, 50)] = 1
-    """With select_goals: copies of the networks kept, the best-scoring ones (armforge.rl.selection.Shortlist)."""
+    """With select_goals (no effect without): copies of the networks kept, the best-scoring ones
+    (armforge.rl.selection.Shortlist)."""
     select_more_goals: Annotated[int, between(0, 1000)] = 0
     """With select_goals: the kept copies are scored again at the end of the run on the next `select_more_goals`
     validation goals, and best-greedy.pt is the best on all of them together. 0: the best on the first ones."""
@@ -467,8 +467,6 @@ class HybridConfig(TaskMixConfig, _HybridFields):
         check_fields(self)
         require(self.temperature_min <= self.temperature_start, "temperature_min",
                 "must be at most temperature_start")
-        require(self.select_goals > 0 or (self.select_shortlist == 1 and self.select_more_goals == 0),
-                "select_shortlist", "and select_more_goals need select_goals")
         self.sac()  # the rules relating SAC fields are SACConfig's, under the same names
 
     def sac(self) -> SACConfig:

@@ -388,8 +388,6 @@ def test_a_shortlisted_net_is_chosen_on_the_further_goals_too(tmp_path: Path) ->
     assert selection_key(picked) == max(selection_key(s) for s in rescored)
     assert len(picked["per_weights"]) == len(picked["first_goals"]["per_weights"])
     assert isinstance(DQNPolicy.from_artifact(artifact), DQNPolicy)
-    with pytest.raises(ConfigError, match="select_shortlist"):
-        DQNConfig(select_more_goals=10)
 
 
 def test_a_checkpoint_from_before_the_shortlist_resumes_with_its_best_net(tmp_path: Path) -> None:

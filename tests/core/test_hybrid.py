@@ -344,14 +344,6 @@ def test_a_shortlist_is_scored_again_on_further_validation_goals_and_the_best_th
     assert "the best on goals 0-8" in best.metadata["selected_from"]
 
 
-def test_a_shortlist_or_further_goals_without_selection_goals_is_refused() -> None:
-    with pytest.raises(ConfigError, match="select_shortlist"):
-        HybridConfig(select_more_goals=100)
-    with pytest.raises(ConfigError, match="select_shortlist"):
-        HybridConfig(select_shortlist=3)
-    assert HybridConfig(select_goals=100, select_shortlist=3, select_more_goals=100).select_shortlist == 3
-
-
 def test_q_values_run_on_one_torch_thread_and_leave_the_setting_alone(tmp_path: Path, monkeypatch) -> None:
     """The search asks a hybrid for Q-values thousands of times per design: each call runs on one torch thread
     (the pool made these tiny products ~50x slower on a loaded machine) and restores the caller's setting."""
