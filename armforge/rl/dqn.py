@@ -691,8 +691,7 @@ class _Run:
         """The chosen greedy net (with select_goals), the shortlist scored again on the further goals."""
         if self.shortlist.best is None:
             return None
-        config = self.config
-        more = selection_goals(config.select_more_goals, skip=config.select_goals) if config.select_more_goals else []
+        more = selection_goals(self.config.select_more_goals, skip=self.config.select_goals)
 
         def score_more(networks: dict[str, Any]) -> dict[str, Any]:
             net = copy.deepcopy(self.learner.q_net)
@@ -703,7 +702,7 @@ class _Run:
         for pooled_score in rescored:
             self.metrics.write({"episode": self.finished, "greedy_rescored": pooled_score,
                                 "goals": len(self.selection) + len(more)})
-        return {**chosen, "goals": len(self.selection) + len(more)}
+        return chosen
 
     def _vector_step(self, updating: Updates) -> None:
         """One action in every active environment: the actions first, then the gradient steps start, then the
@@ -765,12 +764,13 @@ class _Run:
 
         save(self.policy_path, self.learner.q_net.state_dict(), self.finished, summary)
         if best_greedy is not None:
-            chosen = {k: v for k, v in best_greedy.items() if k not in ("networks", "goals")}
+            chosen = {k: v for k, v in best_greedy.items() if k != "networks"}
             summary["greedy_selection"] = chosen
+            more = self.config.select_more_goals
             save(self.policy_path.with_name(BEST_GREEDY_NAME), best_greedy["networks"]["q_net"],
-                 int(chosen["episode"]), {"greedy_selection": chosen, "selection_goals": best_greedy["goals"]},
+                 int(chosen["episode"]), {"greedy_selection": chosen, "selection_goals": len(self.selection) + more},
                  selected_from=selected_from(self.finished, chosen, len(self.selection), self.config.select_shortlist,
-                                             best_greedy["goals"] - len(self.selection)))
+                                             more))
         return TrainResult(ALGORITHM, self.policy_path, self.checkpoint_path, self.metrics_path, self.finished,
                            stopped, summary)
 

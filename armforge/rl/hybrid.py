@@ -627,7 +627,7 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
             break
     checkpoint()
     best_greedy = None
-    more = selection_goals(cfg.select_more_goals, skip=cfg.select_goals) if cfg.select_more_goals else []
+    more = selection_goals(cfg.select_more_goals, skip=cfg.select_goals)
     if shortlist.best is not None:
 
         def score_more(networks: dict[str, Any]) -> dict[str, float]:

@@ -69,15 +69,12 @@ class Shortlist:
             raise ValueError("no networks were scored")
         if score_more is None or n_more == 0:
             return self.entries[0], []
-        pooled_scores = []
-        for entry in self.entries:
-            first = {k: v for k, v in entry.items() if k not in ("episode", "networks")}
-            pooled_scores.append({"episode": entry["episode"],
-                                  **pooled(first, n_goals, score_more(entry["networks"]), n_more)})
+        firsts = [{k: v for k, v in e.items() if k not in ("episode", "networks")} for e in self.entries]
+        pooled_scores = [{"episode": e["episode"], **pooled(first, n_goals, score_more(e["networks"]), n_more)}
+                         for e, first in zip(self.entries, firsts, strict=True)]
         place = max(range(len(self.entries)), key=lambda i: (self.key(pooled_scores[i]), -i))
-        entry = self.entries[place]
-        first = {k: v for k, v in entry.items() if k not in ("episode", "networks")}
-        return {**pooled_scores[place], "first_goals": first, "networks": entry["networks"]}, pooled_scores
+        return ({**pooled_scores[place], "first_goals": firsts[place], "networks": self.entries[place]["networks"]},
+                pooled_scores)
 
     def state(self) -> list[dict[str, Any]]:
         return list(self.entries)
