@@ -1,11 +1,13 @@
-"""Policy-guided search on a task suite with a chosen guide policy: tasks met, mean F, median design time.
+"""Policy-guided search (or a policy's greedy rollout) on a task suite: tasks met, mean F, median design time.
 
-`python scripts/bench_suite_guide.py --suite tool-down --policy FILE_OR_NAME [--count 50] [--stream validation]`
+`python scripts/bench_suite_guide.py --suite tool-down --policy FILE_OR_NAME [--count 50] [--stream validation]
+[--mode search|greedy]`
 
 For comparing guides (a shipped name such as hebi-x-dqn, or a .pt file such as a conditioned DQN not
 shipped) on the suites of `armforge tasks generate` (armforge/experiments/suites.py) at the default
 weights. Use the validation stream to choose; `armforge bench designers --suite` reports the default
-designer on the test stream.
+designer on the test stream. `--mode greedy` measures the learned designer alone (no search): a policy that
+reads tasks rolls out once for the whole task, any other once per goal (`armforge.designers.facade.greedy_design`).
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ from armforge.objective import Weights
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--suite", required=True, choices=["tool-down", "pick-place", "obstacle"])
-    parser.add_argument("--policy", required=True, help="shipped policy name or .pt path (mode: search)")
+    parser.add_argument("--policy", required=True, help="shipped policy name or .pt path")
+    parser.add_argument("--mode", default="search", choices=["search", "greedy"])
     parser.add_argument("--count", type=int, default=50)
     parser.add_argument("--stream", default="validation", choices=["validation", "test"])
     args = parser.parse_args()
@@ -32,11 +35,12 @@ def main() -> None:
     met, objectives, seconds = 0, [], []
     for suite_task in tasks:
         start = time.perf_counter()
-        result = design(suite_task.task, Weights(), policy=PolicySpec(args.policy, "search"))
+        result = design(suite_task.task, Weights(), policy=PolicySpec(args.policy, args.mode))
         seconds.append(time.perf_counter() - start)
         met += bool(result.reached)
         objectives.append(result.evaluation.objective)
-    print(json.dumps({"suite": args.suite, "stream": args.stream, "policy": args.policy, "tasks": len(tasks),
+    print(json.dumps({"suite": args.suite, "stream": args.stream, "policy": args.policy, "mode": args.mode,
+                      "tasks": len(tasks),
                       "met": met, "mean_objective": round(statistics.mean(objectives), 4),
                       "median_design_s": round(statistics.median(seconds), 4)}))
 

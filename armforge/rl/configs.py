@@ -451,13 +451,19 @@ class _HybridFields:
     select_more_goals: Annotated[int, between(0, 1000)] = 0
     """With select_goals: the kept copies are scored again at the end of the run on the next `select_more_goals`
     validation goals, and best-greedy.pt is the best on all of them together. 0: the best on the first ones."""
+    sample_tasks: bool = False
+    """Draw each episode's task from the task mix (multi_goal_share, max_train_goals, axis_share, payload_share,
+    max_payload_kg: several goals, tool axes, a payload) and let the networks read it through a set encoder of
+    width goal_width (armforge.rl.networks.SetEncoder, one per network); failed episodes are relabelled with the
+    poses the arm achieved (armforge.rl.tasks.hindsight_task). False (the default, what the shipped hebi-x-hybrid
+    trained with): one-goal tasks uniform in the paper's box, the networks reading the goal's position."""
 
 
 @dataclass(frozen=True)
 class HybridConfig(TaskMixConfig, _HybridFields):
     """Hyperparameters of the joint DQN + SAC designer: its own (_HybridFields), then the task mix
-    (TaskMixConfig), in that order. Of the task mix the hybrid reads only `sample_weights` (HybridArm-v0 has
-    one goal and one environment)."""
+    (TaskMixConfig), in that order. The hybrid steps one environment (`envs` has no effect), and reads the task
+    mix's other fields only with `sample_tasks`."""
 
     sample_weights: bool = False
     """Draw each episode's weights (armforge.rl.tasks.WeightMix) and let the networks read them; false (the

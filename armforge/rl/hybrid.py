@@ -12,6 +12,11 @@ shape it". The update rules (docs/ALGORITHMS.md, H1-H5), for a batch of transiti
 - SAC critics, on link transitions: minimise sum_i (Q_c,i(s, u) - y)^2            (H4)
 - SAC actor and temperature, where L is valid: the usual SAC objectives            (H5)
 
+What the networks read besides the arm (`Layout`): one goal's position by default; with HybridConfig.sample_tasks
+the whole task (its goals through a set encoder per network, armforge.rl.networks.SetEncoder, and its task-wide
+features), drawn per episode from the DQN's task mix and relabelled over tasks (armforge.rl.dqn.hindsight); with
+sample_weights also the weights.
+
 With demonstrations (HybridConfig.demo_*), two supervised terms join: behaviour cloning of the demonstrated
 links in the actor's loss (`link_imitation`) and a large-margin term for the demonstrated module choices in
 the DQN's (`choice_margin`, DQfD's).
@@ -24,7 +29,7 @@ armforge.rl.configs.HybridConfig.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -52,10 +57,11 @@ from armforge.rl.artifacts import (
     save_policy,
 )
 from armforge.rl.configs import HybridConfig, make_config
-from armforge.rl.dqn import BEST_GREEDY_NAME, SELECTION_SUCCESS, masked
+from armforge.rl.dqn import BEST_GREEDY_NAME, SELECTION_SUCCESS, hindsight, masked
 from armforge.rl.envs.hybrid import SLOT_VARIABLES, HybridArmEnv, clip_link_values, encode_variables, hybrid_mask
 from armforge.rl.envs.link_design import continuous_link
 from armforge.rl.envs.modular import VALIDATION_GOALS_M, encode
+from armforge.rl.networks import SetEncoder, mlp
 from armforge.rl.optim import FlatAdam, load_adam_state
 from armforge.rl.replay import ReplayBuffer, Step, hindsight_goal
 from armforge.rl.rollout import Screen, greedy_rollout, rollout_objective
@@ -66,19 +72,34 @@ from armforge.rl.sac import (
     VariableEncoder,
     check_resumable,
     from_bounds,
-    mlp,
     seeded_torch,
     single_thread,
+    state_features,
     to_bounds,
 )
 from armforge.rl.selection import Shortlist, selected_from, selection_goals
-from armforge.rl.tasks import WEIGHT_FEATURES, WeightMix, cost_bound, reward_scale, weight_features
+from armforge.rl.tasks import (
+    GOAL_FEATURES,
+    TASK_FEATURES,
+    WEIGHT_FEATURES,
+    Condition,
+    TrainingTasks,
+    WeightMix,
+    cost_bound,
+    reward_scale,
+    task_mix,
+    weight_features,
+)
 from armforge.rl.training import METRICS_NAME, Callback, MetricsLog, Progress, RecentStats, Timer, TrainResult
-from armforge.task import Task
+from armforge.rl.vector import Episode
+from armforge.rl.vector import Step as EpisodeStep
+from armforge.task import MAX_GOALS, Task
 
 ALGORITHM = "hybrid"
 CONDITIONED_INPUTS = ["arrangement", "goal", "weights"]
 """What a hybrid trained with `sample_weights` reads (artifact metadata "inputs"); older ones read no weights."""
+TASK_INPUTS = ["arrangement", "task"]
+"""What a hybrid trained with `sample_tasks` reads (with "weights" too when it also samples them)."""
 
 # --- networks ----------------------------------------------------------------------------------------
 
@@ -86,14 +107,17 @@ CONDITIONED_INPUTS = ["arrangement", "goal", "weights"]
 class HybridQNet(nn.Module):
     """DQN over catalog modules (Fig. 1A) whose input also carries the processed design variables."""
 
-    def __init__(self, context_dim: int, encoder: VariableEncoder, hidden: Sequence[int], n_actions: int) -> None:
+    def __init__(self, context_dim: int, encoder: VariableEncoder, hidden: Sequence[int], n_actions: int,
+                 goal_width: int = 0) -> None:
         super().__init__()
         self.encoder = encoder
-        self.body = mlp([context_dim + encoder.out_dim, *hidden, n_actions])
+        self.goals = SetEncoder(width=goal_width, out=goal_width) if goal_width else None
+        """The set encoder over a task's goals (a hybrid trained with `sample_tasks`), else None."""
+        self.body = mlp([context_dim + encoder.out_dim + goal_width, *hidden, n_actions])
 
     def forward(self, x: Inputs) -> torch.Tensor:
         """Q-values (B, n_modules)."""
-        return self.body(torch.cat([x.context, self.encoder(x.variables, x.types)], dim=1))  # type: ignore[no-any-return]
+        return self.body(state_features(x, self.encoder, self.goals))  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True)
@@ -107,6 +131,13 @@ class Layout:
     """Whether the context also holds the weights' features (a policy trained with `sample_weights`)."""
     azimuth_invariant: bool = False
     """Whether the networks read goals turned onto the x axis (`canonical_goals`; HybridConfig.azimuth_invariant)."""
+    goal_width: int = 0
+    """Width of each network's set encoder over the task's goals: > 0 for a policy trained with `sample_tasks`
+    (HybridConfig.goal_width), which reads the task; 0 for one that reads one goal's position."""
+
+    @property
+    def task_conditioned(self) -> bool:
+        return self.goal_width > 0
 
     @property
     def weight_dim(self) -> int:
@@ -115,27 +146,59 @@ class Layout:
 
     @property
     def context_dim(self) -> int:
-        return self.max_modules * self.n_modules + 3 + self.weight_dim
+        return self.max_modules * self.n_modules + (TASK_FEATURES if self.task_conditioned else 3) + self.weight_dim
 
     @property
     def state_dim(self) -> int:
         return self.max_modules * (self.n_modules + SLOT_VARIABLES)
 
-    def inputs(self, state: Any, goal: Any, weights: Any = None) -> Inputs:
-        """Network inputs from goal-free states (B, state_dim), goals (B, 3) in m and, when conditioned, the
-        weights' features (B, weight_dim) (arrays or tensors)."""
+    def condition_fields(self) -> dict[str, tuple[tuple[int, ...], Any]]:
+        """The replay fields of what the networks read besides the arm (`condition`)."""
+        fields: dict[str, tuple[tuple[int, ...], Any]] = (
+            {"goals": ((MAX_GOALS, GOAL_FEATURES), np.float32), "task": ((TASK_FEATURES,), np.float32)}
+            if self.task_conditioned else {"goal": ((3,), np.float32)})
+        if self.weight_dim:
+            fields["weights"] = ((self.weight_dim,), np.float32)
+        return fields
+
+    def condition(self, task: Task, weights: Weights) -> dict[str, np.ndarray]:
+        """What the networks read of a design's task and weights, one row of each `condition_fields` field: the
+        task's goals and features (a task-conditioned layout) or its first goal's position (m), and the weights'
+        features when conditioned on them."""
+        if self.task_conditioned:
+            return self.encoded(Condition.of(task, weights))
+        out = {"goal": task.goals[0].array.astype(np.float32)}
+        if self.weight_dim:
+            out["weights"] = weight_features(weights)
+        return out
+
+    def encoded(self, condition: Condition) -> dict[str, np.ndarray]:
+        """The condition fields of a task-conditioned layout from an encoded task and weights."""
+        out = {"goals": condition.goals, "task": condition.task}
+        if self.weight_dim:
+            out["weights"] = condition.weights
+        return out
+
+    def inputs(self, state: Any, condition: Mapping[str, Any]) -> Inputs:
+        """Network inputs from goal-free states (B, state_dim) and their `condition` fields (B rows each, arrays
+        or tensors)."""
         s = torch.as_tensor(state, dtype=torch.float32).reshape(-1, self.state_dim)
-        g = torch.as_tensor(goal, dtype=torch.float32).reshape(-1, 3)
-        if self.azimuth_invariant:
-            g = canonical_goals(g)
         width = self.max_modules * self.n_modules
         onehot = s[:, :width]
         variables = s[:, width:].reshape(-1, self.max_modules, SLOT_VARIABLES)
         types = onehot.reshape(-1, self.max_modules, self.n_modules)[:, :, self.link_index:self.link_index + 1]
-        parts = [onehot, g]
+        goals = None
+        if self.task_conditioned:
+            goals = torch.as_tensor(condition["goals"], dtype=torch.float32).reshape(-1, MAX_GOALS, GOAL_FEATURES)
+            if self.azimuth_invariant:
+                goals = canonical_tasks(goals)
+            parts = [onehot, torch.as_tensor(condition["task"], dtype=torch.float32).reshape(-1, TASK_FEATURES)]
+        else:
+            g = torch.as_tensor(condition["goal"], dtype=torch.float32).reshape(-1, 3)
+            parts = [onehot, canonical_goals(g) if self.azimuth_invariant else g]
         if self.weight_dim:
-            parts.append(torch.as_tensor(weights, dtype=torch.float32).reshape(-1, self.weight_dim))
-        return Inputs(torch.cat(parts, dim=1), variables, types)
+            parts.append(torch.as_tensor(condition["weights"], dtype=torch.float32).reshape(-1, self.weight_dim))
+        return Inputs(torch.cat(parts, dim=1), variables, types, goals)
 
 
 def canonical_goals(goals: torch.Tensor) -> torch.Tensor:
@@ -143,18 +206,36 @@ def canonical_goals(goals: torch.Tensor) -> torch.Tensor:
     return torch.stack([torch.hypot(goals[:, 0], goals[:, 1]), torch.zeros_like(goals[:, 0]), goals[:, 2]], dim=1)
 
 
+def canonical_tasks(goals: torch.Tensor) -> torch.Tensor:
+    """Encoded tasks (B, MAX_GOALS, GOAL_FEATURES) turned about the base's z axis, each by the angle that puts the
+    centre of its goals' positions on the x axis (a one-goal task: its goal, as `canonical_goals`; the centre does
+    not depend on the goals' order): every goal's position, tool axis and orientation x axis turn together, a turn
+    of the whole task about the base's first joint, which an arm that reaches one reaches the other with."""
+    present = goals[:, :, :1]
+    centre = (goals[:, :, 1:3] * present).sum(dim=1) / present.sum(dim=1).clamp(min=1.0)
+    r = torch.hypot(centre[:, 0], centre[:, 1])
+    safe = torch.where(r > 0, r, torch.ones_like(r))
+    c = torch.where(r > 0, centre[:, 0] / safe, torch.ones_like(r))[:, None]
+    s = torch.where(r > 0, centre[:, 1] / safe, torch.zeros_like(r))[:, None]
+    out = goals.clone()
+    for x in (1, 5, 9):  # position, tool z axis, orientation x axis: (x, y) turned by minus the first goal's angle
+        out[:, :, x] = c * goals[:, :, x] + s * goals[:, :, x + 1]
+        out[:, :, x + 1] = c * goals[:, :, x + 1] - s * goals[:, :, x]
+    return out
+
+
 def new_networks(cfg: HybridConfig, layout: Layout, seed: int) -> tuple[HybridQNet, SACLearner]:
     """A fresh DQN and SAC learner, initialised from `seed` without touching the global torch RNG."""
     with seeded_torch(seed):
         encoder = VariableEncoder((SLOT_VARIABLES,), layout.max_modules, cfg.feature_size)
-        q_net = HybridQNet(layout.context_dim, encoder, cfg.hidden, layout.n_modules)
+        q_net = HybridQNet(layout.context_dim, encoder, cfg.hidden, layout.n_modules, layout.goal_width)
     sac = SACLearner(cfg.sac(), context_dim=layout.context_dim, var_dims=(SLOT_VARIABLES,),
-                     slots=layout.max_modules, action_dim=2, seed=seed + 1)
+                     slots=layout.max_modules, action_dim=2, seed=seed + 1, goal_width=layout.goal_width)
     return q_net, sac
 
 
 def subset(x: Inputs, rows: torch.Tensor) -> Inputs:
-    return Inputs(x.context[rows], x.variables[rows], x.types[rows])
+    return Inputs(x.context[rows], x.variables[rows], x.types[rows], None if x.goals is None else x.goals[rows])
 
 
 # --- the policy ---------------------------------------------------------------------------------------
@@ -164,7 +245,8 @@ class HybridPolicy:
     """A trained hybrid designer bound to its catalog: `greedy(goal, weights) -> Arrangement`."""
 
     def __init__(self, q_net: HybridQNet, actor: Actor, catalog: Catalog, *, max_modules: int | None = None,
-                 weights: Weights | None = None, conditioned: bool = False, azimuth_invariant: bool = False) -> None:
+                 weights: Weights | None = None, conditioned: bool = False, azimuth_invariant: bool = False,
+                 goal_width: int = 0, task: Task | None = None) -> None:
         self.q_net = q_net.eval()
         self.actor = actor.eval()
         self.catalog = catalog
@@ -175,22 +257,43 @@ class HybridPolicy:
         """The weights it designs for: a conditioned policy's are set per design (`for_weights`); an older
         policy's are those it was trained for, whatever weights a design asks for."""
         link_index, link = continuous_link(catalog)
-        self.layout = Layout(self.max_modules, len(catalog), link_index, conditioned, azimuth_invariant)
+        self.layout = Layout(self.max_modules, len(catalog), link_index, conditioned, azimuth_invariant, goal_width)
+        self.task = task if self.layout.task_conditioned else None
+        """The task a task-conditioned policy is bound to (`conditioned_on`), whose goals its networks read
+        whatever goal a call names; None: each call's goal, as a one-goal task."""
+        self._bound = None if self.task is None else self.layout.condition(self.task, self.weights)
         bounds = np.array(link.variable_bounds)
         self.low, self.high = bounds[:, 0], bounds[:, 1]
+
+    def _with(self, weights: Weights, task: Task | None) -> HybridPolicy:
+        return HybridPolicy(self.q_net, self.actor, self.catalog, max_modules=self.max_modules, weights=weights,
+                            conditioned=self.conditioned, azimuth_invariant=self.layout.azimuth_invariant,
+                            goal_width=self.layout.goal_width, task=task)
 
     def for_weights(self, weights: Weights) -> HybridPolicy:
         """This policy designing for `weights` (itself when it is not conditioned on them)."""
         if not self.conditioned or weights == self.weights:
             return self
-        return HybridPolicy(self.q_net, self.actor, self.catalog, max_modules=self.max_modules, weights=weights,
-                            conditioned=True, azimuth_invariant=self.layout.azimuth_invariant)
+        return self._with(weights, self.task)
 
     def conditioned_on(self, task: Task, weights: Weights) -> HybridPolicy:
-        """This policy for one design (`armforge.designers.facade.bind_designer`): for its weights; the task's
-        goals still reach it one position at a time (HybridArm-v0 has one goal)."""
-        del task
-        return self.for_weights(weights)
+        """This policy for one design (`armforge.designers.facade.bind_designer`): for its weights, and for its
+        task when the networks read tasks (trained with `sample_tasks`); otherwise the task's goals reach it one
+        position at a time."""
+        if not self.layout.task_conditioned:
+            return self.for_weights(weights)
+        return self._with(weights if self.conditioned else self.weights, task)
+
+    def condition(self, goal: Sequence[float]) -> dict[str, np.ndarray]:
+        """What the networks read besides the arm: the bound task's, else the one-goal task's at `goal` (m)."""
+        if self._bound is not None:
+            return self._bound
+        if self.layout.task_conditioned:
+            return self.layout.condition(Task.single(Goal.parse([float(v) for v in goal])), self.weights)
+        out = {"goal": np.asarray(goal, dtype=np.float32)}
+        if self.conditioned:
+            out["weights"] = weight_features(self.weights)
+        return out
 
     @classmethod
     def from_artifact(cls, artifact: PolicyArtifact, catalog: Catalog | None = None) -> HybridPolicy:
@@ -205,7 +308,9 @@ class HybridPolicy:
             raise PolicyError(f"{artifact.path}: hybrid hyperparameters do not match this armforge ({exc})") from None
         max_modules = int(meta.get("max_modules", catalog.max_modules))
         conditioned = artifact.reads_weights
-        layout = Layout(max_modules, len(catalog), continuous_link(catalog)[0], conditioned, cfg.azimuth_invariant)
+        goal_width = cfg.goal_width if cfg.sample_tasks else 0
+        layout = Layout(max_modules, len(catalog), continuous_link(catalog)[0], conditioned, cfg.azimuth_invariant,
+                        goal_width)
         q_net, sac = new_networks(cfg, layout, 0)
         try:
             q_net.load_state_dict(artifact.state_dicts["q_net"])
@@ -215,18 +320,18 @@ class HybridPolicy:
                               f"({str(exc).splitlines()[0]})") from None
         w = meta.get("weights", {})
         return cls(q_net, sac.actor, catalog, max_modules=max_modules, conditioned=conditioned,
-                   azimuth_invariant=cfg.azimuth_invariant,
+                   azimuth_invariant=cfg.azimuth_invariant, goal_width=goal_width,
                    weights=DEFAULT_WEIGHTS if conditioned else Weights(float(w.get("joints", DEFAULT_WEIGHTS.joints)),
                                                                        float(w.get("mass", DEFAULT_WEIGHTS.mass))))
 
     def q_values(self, arrangement: Arrangement, goal: Sequence[float]) -> tuple[np.ndarray, tuple[float, float]]:
-        """(Q-values (n_modules,) with invalid modules at -inf, the link (extension m, twist rad) the actor picks).
+        """(Q-values (n_modules,) with invalid modules at -inf, the link (extension m, twist rad) the actor picks)
+        for `goal` (m), or for the bound task (`conditioned_on`; `goal` is then ignored).
         One torch thread (`single_thread`): the search asks this thousands of times per design, and torch's
         thread pool made each of these tiny products ~50x slower on a loaded 2-core machine (measured: 1 ms per
         layer with two training runs beside it)."""
         env_state = _state_vector(self.catalog, arrangement, self.max_modules)
-        x = self.layout.inputs(env_state, np.asarray(goal, dtype=np.float32),
-                               weight_features(self.weights) if self.conditioned else None)
+        x = self.layout.inputs(env_state, self.condition(goal))
         with torch.no_grad(), single_thread():
             q = self.q_net(x)[0].double().numpy()
             u = self.actor.greedy(x)[0].double().numpy()
@@ -238,9 +343,12 @@ class HybridPolicy:
                excluded: Screen | None = None) -> Arrangement:
         """The arrangement built by always taking the best valid module, links shaped by the actor
         (`armforge.rl.rollout`, `excluded` its screen), for `weights` (None: `self.weights`) when the policy is
-        conditioned on them; an older policy designs for the weights it was trained for.
+        conditioned on them; an older policy designs for the weights it was trained for. A task-conditioned policy
+        designs for its bound task, else for the one-goal task at `goal`.
         """
         policy = self.for_weights(weights) if weights is not None else self
+        if policy.layout.task_conditioned and policy.task is None:
+            policy = policy.conditioned_on(Task.single(Goal.parse([float(v) for v in goal])), policy.weights)
         with single_thread():
             return greedy_rollout(policy, goal, excluded)
 
@@ -266,23 +374,21 @@ class _Learner:
         self.q_target.requires_grad_(False)
         self.q_opt = FlatAdam(self.q_net.parameters(), lr=cfg.dqn_lr)
         n = layout.n_modules
+        condition = layout.condition_fields()
         fields: dict[str, tuple[tuple[int, ...], Any]] = {
-            "state": ((layout.state_dim,), np.float32), "goal": ((3,), np.float32), "action": ((), np.int64),
+            "state": ((layout.state_dim,), np.float32), **condition, "action": ((), np.int64),
             "u": ((2,), np.float32), "reward": ((), np.float32), "next_state": ((layout.state_dim,), np.float32),
             "done": ((), np.float32), "mask": ((n,), np.bool_), "next_mask": ((n,), np.bool_)}
-        if layout.weight_dim:
-            fields["weights"] = ((layout.weight_dim,), np.float32)
         self.buffer = ReplayBuffer(cfg.buffer_size, fields, rng)
         self.demos: ReplayBuffer | None = None
-        """The demonstrations' links (state, goal, u, weights), the behaviour-cloning term's own batches."""
+        """The demonstrations' links (state, condition, u), the behaviour-cloning term's own batches."""
         if cfg.demo_imitation > 0:
-            self.demos = ReplayBuffer(cfg.buffer_size, {k: fields[k] for k in ("state", "goal", "u", "weights")
-                                                        if k in fields}, rng)
+            self.demos = ReplayBuffer(cfg.buffer_size, {k: fields[k] for k in ("state", *condition, "u")}, rng)
         self.demo_choices: ReplayBuffer | None = None
-        """The demonstrations' module choices (state, goal, action, mask, weights), the large-margin term's."""
+        """The demonstrations' module choices (state, condition, action, mask), the large-margin term's."""
         if cfg.demo_margin > 0:
             self.demo_choices = ReplayBuffer(cfg.buffer_size, {k: fields[k] for k in (
-                "state", "goal", "action", "mask", "weights") if k in fields}, rng)
+                "state", *condition, "action", "mask")}, rng)
         self.twist_span = twist_span
         self.gradient_steps = 0
         self.losses = {"dqn_loss": 0.0, "critic_loss": 0.0, "actor_loss": 0.0, "alpha": self.sac.alpha}
@@ -290,8 +396,8 @@ class _Learner:
     def update(self, generator: torch.Generator) -> None:
         cfg, link = self.cfg, self.layout.link_index
         batch = {k: torch.from_numpy(v) for k, v in self.buffer.sample(cfg.batch_size).items()}
-        x = self.layout.inputs(batch["state"], batch["goal"], batch.get("weights"))
-        x_next = self.layout.inputs(batch["next_state"], batch["goal"], batch.get("weights"))
+        x = self.layout.inputs(batch["state"], batch)
+        x_next = self.layout.inputs(batch["next_state"], batch)
         with torch.no_grad():
             safe = batch["next_mask"].clone()
             safe[:, 0] |= ~safe.any(dim=1)  # terminal rows: any finite column; (1 - done) zeroes them
@@ -336,7 +442,7 @@ class _Learner:
     def _demonstrated(self, buffer: ReplayBuffer) -> tuple[Inputs, dict[str, torch.Tensor]]:
         """`demo_batch` demonstrated steps drawn from `buffer`: their network inputs and their fields."""
         shown = {k: torch.from_numpy(v) for k, v in buffer.sample(self.cfg.demo_batch).items()}
-        return self.layout.inputs(shown["state"], shown["goal"], shown.get("weights")), shown
+        return self.layout.inputs(shown["state"], shown), shown
 
     def state(self) -> dict[str, Any]:
         return {"q_net": self.q_net.state_dict(), "q_target": self.q_target.state_dict(),
@@ -416,11 +522,10 @@ class Demonstrations:
         self.designer: dict[str, Any] = {}
         """The designer's name, mode and file sha256 (from its first design)."""
 
-    def actions(self, goal: np.ndarray, weights: Weights) -> list[tuple[int, np.ndarray]]:
+    def actions(self, task: Task, weights: Weights) -> list[tuple[int, np.ndarray]]:
         from armforge.designers.facade import design  # the designers build on armforge.rl
 
-        made = design(Task.single(Goal.parse([float(v) for v in goal])), weights, checker=self.checker,
-                      catalog=self.catalog.name)
+        made = design(task, weights, checker=self.checker, catalog=self.catalog.name)
         info = made.policy
         self.designer = {"designer": info.name, "mode": info.mode, "sha256": info.sha256}
         self.designs += 1
@@ -487,16 +592,22 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
     rng = np.random.default_rng(seed)
     generator = torch.Generator().manual_seed(seed)
     checker = ReachChecker(settings=IKSettings(rounds=cfg.ik_rounds, restarts=cfg.ik_restarts))
-    env = HybridArmEnv(cat, weights=weights, checker=checker, tolerance_m=cfg.tolerance_m, goal=goal)
+    env = HybridArmEnv(cat, weights=weights, checker=checker, tolerance_m=cfg.tolerance_m, goal=goal,
+                       conditioned=cfg.sample_tasks)
     env.reset(seed=seed)
     conditioned = cfg.sample_weights
-    layout = Layout(env.max_modules, env.n_modules, env.link_index, conditioned, cfg.azimuth_invariant)
+    layout = Layout(env.max_modules, env.n_modules, env.link_index, conditioned, cfg.azimuth_invariant,
+                    cfg.goal_width if cfg.sample_tasks else 0)
     bound, weight_mix = cost_bound(cat, env.max_modules), WeightMix()
     twist_low, twist_high = continuous_link(cat)[1].variable_bounds[1]
     learner = _Learner(cfg, layout, seed, rng, twist_high - twist_low)
     policy = HybridPolicy(learner.q_net, learner.sac.actor, cat, max_modules=env.max_modules, weights=weights,
-                          conditioned=conditioned, azimuth_invariant=cfg.azimuth_invariant)
+                          conditioned=conditioned, azimuth_invariant=cfg.azimuth_invariant,
+                          goal_width=layout.goal_width)
     demonstrations = Demonstrations(cat, checker, layout) if cfg.demo_share > 0 else None
+    tasks = TrainingTasks(seed, task_mix(cfg), fixed_goal=None if goal is None else Goal.parse(list(goal)),
+                          fixed_weights=None if conditioned else weights) if cfg.sample_tasks else None
+    """With sample_tasks: the run's stream of (task, weights), one pair per episode (armforge.rl.tasks)."""
     selection = selection_goals(cfg.select_goals) if cfg.select_goals else []
     shortlist = Shortlist(cfg.select_shortlist, selection_key)
     """With select_goals: the best greedy scores so far, their episodes and copies of the networks."""
@@ -517,6 +628,8 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
         if demonstrations is not None and state.get("demonstrations"):
             demonstrations.restore(state["demonstrations"])
         shortlist.load(state.get("shortlist") or ([state["best_greedy"]] if state.get("best_greedy") else []))
+        if tasks is not None:
+            tasks.load(state["tasks"])
     metrics = MetricsLog(metrics_path, resume_from_episode=episode if resume else None)
 
     def checkpoint() -> None:
@@ -527,27 +640,30 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
             "rng": numpy_rng_state(rng), "env_rng": numpy_rng_state(env.np_random),
             "torch_rng": generator.get_state(), "stats": stats.state(), "validation": validation,
             "demonstrations": None if demonstrations is None else demonstrations.metadata(),
-            "shortlist": shortlist.state()})
+            "shortlist": shortlist.state(), "tasks": None if tasks is None else tasks.state()})
 
     timer = Timer()
     stopped = False
     width = layout.state_dim
     while episode < episodes:
-        features = None  # the episode's weights as the networks read them (conditioned runs)
-        if conditioned:  # each episode's weights from the mix; penalties divided by s(w), as the DQN's
-            env.weights = weight_mix.draw(rng)
-            env.reward_scale = reward_scale(env.weights, bound)
-            features = weight_features(env.weights)
-        obs, info = env.reset()
+        if tasks is not None:  # the episode's task and weights from the run's stream; the environment scales by s(w)
+            obs, info = env.reset(options=dict(zip(("task", "weights"), tasks.draw(), strict=True)))
+        else:
+            if conditioned:  # each episode's weights from the mix; penalties divided by s(w), as the DQN's
+                env.weights = weight_mix.draw(rng)
+                env.reward_scale = reward_scale(env.weights, bound)
+            obs, info = env.reset()
+        condition = layout.condition(env.task, env.weights)
+        """What the networks read besides the arm, this episode (one row of each condition field)."""
         temperature = cfg.temperature(episode)
         demo: list[tuple[int, np.ndarray]] = []  # the actions of a demonstration, played from the front
         if demonstrations is not None and episode >= cfg.random_episodes and rng.random() < cfg.demo_share:
-            demo = demonstrations.actions(env.goal, env.weights)
+            demo = demonstrations.actions(env.task if tasks is not None else Task.single(
+                Goal.parse([float(v) for v in env.goal])), env.weights)
         shown = bool(demo)  # a demonstration: its links also go to the behaviour-cloning batches
-        steps: list[Step] = []
-        infos: list[dict[str, Any]] = []
-        us: list[np.ndarray] = []
+        played: list[EpisodeStep] = []
         episode_return, done = 0.0, False
+        state = obs["arrangement"] if tasks is not None else obs[:width]
         while not done:
             mask = info["action_mask"]
             valid = np.flatnonzero(mask)
@@ -557,7 +673,7 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
                 k = int(rng.choice(valid))
                 u = rng.uniform(-1.0, 1.0, 2)
             else:
-                x = layout.inputs(obs[:width], obs[width:], features)
+                x = layout.inputs(state, condition)
                 with torch.no_grad():
                     q = learner.q_net(x)[0].double().numpy()[valid]
                     u = learner.sac.actor.sample(x, generator)[0][0].double().numpy()
@@ -567,45 +683,42 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
                 u = np.zeros(2)
             values = to_bounds(u, env.variable_low, env.variable_high)
             next_obs, reward, done, _, info = env.step((k, values.astype(np.float32)))
-            learner.buffer.add(state=obs[:width], goal=obs[width:], action=k, u=u, reward=reward,
-                               next_state=next_obs[:width], done=float(done), mask=mask,
-                               next_mask=info["action_mask"], weights=features)
+            next_state = next_obs["arrangement"] if tasks is not None else next_obs[:width]
+            learner.buffer.add(state=state, **condition, action=k, u=u, reward=reward, next_state=next_state,
+                               done=float(done), mask=mask, next_mask=info["action_mask"])
             if shown and k == layout.link_index and learner.demos is not None:
-                learner.demos.add(state=obs[:width], goal=obs[width:], u=u, weights=features)
+                learner.demos.add(state=state, **condition, u=u)
             if shown and learner.demo_choices is not None:
-                learner.demo_choices.add(state=obs[:width], goal=obs[width:], action=k, mask=mask, weights=features)
-            steps.append(Step(obs[:width], k, info["step_penalty"], next_obs[:width], done, info["terminal"],
-                              info["action_mask"]))
-            infos.append(info)
-            us.append(np.concatenate([u, mask.astype(np.float64)]))
+                learner.demo_choices.add(state=state, **condition, action=k, mask=mask)
+            played.append(EpisodeStep(state, k, u, float(reward), next_state, bool(done), mask, info["action_mask"],
+                                      info))
             episode_return += float(reward)
-            obs = next_obs
+            state = next_state
             total_steps += 1
             if len(learner.buffer) >= cfg.learning_starts and total_steps % cfg.train_every == 0:
                 learner.update(generator)
         success = bool(info.get("is_success", False))
         if cfg.her:
-            achieved = env.achieved_goal_m if info["terminal"] == "end_effector" else None
-            her_goal = hindsight_goal(steps, achieved, success)
-            if her_goal is not None:
-                # the environment's compute_reward, as SB3's HER calls it (the one relabelling reward);
-                # the achieved position is the relabelled goal
-                rewards = np.atleast_1d(env.compute_reward(np.stack([her_goal] * len(infos)),
-                                                           np.stack([her_goal] * len(infos)), infos))
-                for step, r, extra in zip(steps, rewards, us, strict=True):
-                    learner.buffer.add(state=step.state, goal=her_goal, action=step.action, u=extra[:2], reward=r,
-                                       next_state=step.next_state, done=float(step.done),
-                                       mask=extra[2:] > 0.5, next_mask=step.next_mask, weights=features)
+            for relabelled, rewards in _hindsight(env, layout, played, episode):
+                for step, r in zip(played, rewards, strict=True):
+                    learner.buffer.add(state=step.state, **relabelled, action=step.action, u=step.values, reward=r,
+                                       next_state=step.next_state, done=float(step.done), mask=step.mask,
+                                       next_mask=step.next_mask)
                     if shown and step.action == layout.link_index and learner.demos is not None:
                         # the demonstrated arm reaches where it ended up: its link, exactly, for that goal
-                        learner.demos.add(state=step.state, goal=her_goal, u=extra[:2], weights=features)
+                        learner.demos.add(state=step.state, **relabelled, u=step.values)
         episode += 1
         timer.tick()
         stats.add(episode_return, success)
-        metrics.write({"episode": episode, "return": episode_return, "success": success, "length": len(steps),
-                       "temperature": temperature, "goal_m": env.goal.tolist(),
-                       "weights": [env.weights.joints, env.weights.mass],
-                       "arrangement": env.arrangement.to_json()["modules"]})
+        record = {"episode": episode, "return": episode_return, "success": success, "length": len(played),
+                  "temperature": temperature, "goal_m": env.goal.tolist(),
+                  "weights": [env.weights.joints, env.weights.mass],
+                  "arrangement": env.arrangement.to_json()["modules"]}
+        if tasks is not None:
+            record["reach_fraction"] = info.get("reach_fraction", 0.0)
+            if len(env.task.goals) > 1 or not env.task.position_only or env.task.payload_kg:
+                record["task"] = env.task.to_json()
+        metrics.write(record)
         if episode % cfg.validate_every == 0 or episode == episodes:
             validation = _validate(policy, env, weights)
             metrics.write({"episode": episode, "validation": validation})
@@ -635,7 +748,8 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
             q_net.load_state_dict(networks["q_net"])
             sac.actor.load_state_dict(networks["actor"])
             return greedy_score(HybridPolicy(q_net, sac.actor, cat, max_modules=env.max_modules, weights=weights,
-                                             conditioned=conditioned, azimuth_invariant=cfg.azimuth_invariant),
+                                             conditioned=conditioned, azimuth_invariant=cfg.azimuth_invariant,
+                                             goal_width=layout.goal_width),
                                 env, more, weights)
 
         best_greedy, rescored = shortlist.choose(len(selection), score_more, len(more))
@@ -650,7 +764,7 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
     meta_extra = {"max_modules": env.max_modules, "tolerance_m": cfg.tolerance_m,
                   "environment": "armforge/HybridArm-v0",
                   **({"demonstrations": demonstrations.metadata()} if demonstrations else {}),
-                  **({"inputs": CONDITIONED_INPUTS} if conditioned else {})}
+                  **({"inputs": inputs_of(cfg)} if conditioned or cfg.sample_tasks else {})}
     meta = policy_metadata(algorithm=ALGORITHM, catalog=cat, hyperparameters=cfg, weights=weights, seed=seed,
                            episodes=episode, metrics=summary, command=command, extra=meta_extra)
     policy_path = save_policy(out_dir / POLICY_NAME, {"q_net": learner.q_net.state_dict(),
@@ -665,6 +779,36 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
             command=command, extra={**meta_extra, "selected_from": selected_from(
                 episode, chosen, len(selection), cfg.select_shortlist, len(more))}))
     return TrainResult(ALGORITHM, policy_path, checkpoint_path, metrics_path, episode, stopped, summary)
+
+
+def inputs_of(cfg: HybridConfig) -> list[str]:
+    """What a hybrid trained with `cfg` reads besides the arm (artifact metadata "inputs")."""
+    if not cfg.sample_tasks:
+        return CONDITIONED_INPUTS
+    return [*TASK_INPUTS, "weights"] if cfg.sample_weights else TASK_INPUTS
+
+
+def _hindsight(env: HybridArmEnv, layout: Layout, played: list[EpisodeStep],
+               index: int) -> list[tuple[dict[str, np.ndarray], np.ndarray]]:
+    """(condition fields, rewards per step) of a finished episode's hindsight copies (HER), none for a success:
+    one goal, the achieved tool position as the goal (`hindsight_goal`); tasks, the task relabelled with the
+    achieved poses (armforge.rl.dqn.hindsight, the DQN's). Every reward is the environment's `compute_reward`,
+    as SB3's HER calls it (the one relabelling reward)."""
+    infos = [step.info for step in played]
+    if env.conditioned:
+        episode = Episode(index, env.task, env.weights, env.condition, played)
+        return [(layout.encoded(condition), rewards)
+                for condition, rewards in hindsight(episode, env, True, [], env.bound)[1:]]
+    steps = [Step(p.state, p.action, p.info["step_penalty"], p.next_state, p.done, p.info["terminal"], p.next_mask)
+             for p in played]
+    last = played[-1].info
+    achieved = env.achieved_goal_m if last["terminal"] == "end_effector" else None
+    her_goal = hindsight_goal(steps, achieved, bool(last.get("is_success", False)))
+    if her_goal is None:
+        return []
+    rewards = np.atleast_1d(env.compute_reward(np.stack([her_goal] * len(infos)), np.stack([her_goal] * len(infos)),
+                                               infos))  # the achieved position is the relabelled goal
+    return [({"goal": her_goal, **({"weights": weight_features(env.weights)} if layout.weight_dim else {})}, rewards)]
 
 
 def _success(validation: list[dict[str, Any]] | None) -> float | None:

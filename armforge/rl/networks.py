@@ -5,6 +5,7 @@
   order of the goals, and a task of one goal is a set of one.
 - `Conditioner`: (weight features, goals, task features) -> one vector: the weight and task features as
   they are, beside the set encoding.
+- `mlp`: the fully connected layers every network here and in armforge.rl.sac is made of.
 - `ConditionedQNet`: the DQN's Q-network on (arrangement, condition): a linear layer on the flattened
   one-hot arrangement plus a linear layer on the condition, then ReLU layers.
 
@@ -19,11 +20,20 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from armforge.rl.sac import mlp
 from armforge.rl.tasks import GOAL_FEATURES, TASK_FEATURES, WEIGHT_FEATURES
 
 GOAL_WIDTH = 32
 """Width of the set encoder's per-goal features."""
+
+
+def mlp(sizes: Sequence[int]) -> nn.Sequential:
+    """Fully connected layers with ReLU between them (none after the last)."""
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
 
 
 class SetEncoder(nn.Module):

@@ -39,21 +39,12 @@ from armforge.rl.artifacts import (
 )
 from armforge.rl.configs import SACConfig, make_config
 from armforge.rl.envs.link_design import LinkDesignEnv
+from armforge.rl.networks import SetEncoder, mlp
 from armforge.rl.optim import FlatAdam, load_adam_state
 from armforge.rl.replay import ReplayBuffer
 from armforge.rl.training import METRICS_NAME, Callback, MetricsLog, Progress, RecentStats, Timer, TrainResult
 
 # --- networks ----------------------------------------------------------------------------------------
-
-
-def mlp(sizes: Sequence[int]) -> nn.Sequential:
-    """Fully connected layers with ReLU between them (none after the last)."""
-    layers: list[nn.Module] = []
-    for i in range(len(sizes) - 1):
-        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
-        if i < len(sizes) - 2:
-            layers.append(nn.ReLU())
-    return nn.Sequential(*layers)
 
 
 class VariableEncoder(nn.Module):
@@ -88,27 +79,48 @@ class VariableEncoder(nn.Module):
 
 @dataclass(frozen=True)
 class Inputs:
-    """A network's view of a batch of states: context (B, C), variables (B, S, W), types (B, S, T)."""
+    """A network's view of a batch of states: context (B, C), variables (B, S, W), types (B, S, T), and for a
+    network conditioned on tasks their goals (B, G, F) (armforge.rl.tasks.goal_features), which its own
+    set encoder reads."""
 
     context: torch.Tensor
     variables: torch.Tensor
     types: torch.Tensor
+    goals: torch.Tensor | None = None
+
+
+def state_features(x: Inputs, encoder: VariableEncoder, goals: SetEncoder | None) -> torch.Tensor:
+    """(B, C + encoder.out_dim [+ goals.out_dim]): the context, the slots' processed variables and, for a
+    network with a set encoder, the encoding of the goals."""
+    parts = [x.context, encoder(x.variables, x.types)]
+    if goals is not None:
+        if x.goals is None:
+            raise ValueError("a network conditioned on tasks needs the goals in its inputs")
+        parts.append(goals(x.goals))
+    return torch.cat(parts, dim=1)
+
+
+def goal_encoder(width: int) -> SetEncoder | None:
+    """A set encoder over goals of `width` features per goal, or None for width 0 (no task input)."""
+    return SetEncoder(width=width, out=width) if width else None
 
 
 class Actor(nn.Module):
     """Gaussian policy: state -> mean and clamped log std of u, squashed by tanh into (-1, 1)^d (Fig. 1C)."""
 
     def __init__(self, context_dim: int, encoder: VariableEncoder, hidden: Sequence[int], action_dim: int,
-                 log_std_bounds: tuple[float, float]) -> None:
+                 log_std_bounds: tuple[float, float], goal_width: int = 0) -> None:
         super().__init__()
         self.encoder = encoder
-        self.body = mlp([context_dim + encoder.out_dim, *hidden])
+        self.goals = goal_encoder(goal_width)
+        """The set encoder over a task's goals (`goal_width` > 0), else None."""
+        self.body = mlp([context_dim + encoder.out_dim + goal_width, *hidden])
         self.mean = nn.Linear(hidden[-1], action_dim)
         self.log_std = nn.Linear(hidden[-1], action_dim)
         self.log_std_bounds = log_std_bounds
 
     def forward(self, x: Inputs) -> tuple[torch.Tensor, torch.Tensor]:
-        h = torch.relu(self.body(torch.cat([x.context, self.encoder(x.variables, x.types)], dim=1)))
+        h = torch.relu(self.body(state_features(x, self.encoder, self.goals)))
         log_std = torch.clamp(self.log_std(h), *self.log_std_bounds)
         return self.mean(h), log_std
 
@@ -133,15 +145,19 @@ class TwinCritic(nn.Module):
     """Two independent Q(s, u) networks (Fig. 1B); the minimum of the two fights overestimation."""
 
     def __init__(self, context_dim: int, encoders: tuple[VariableEncoder, VariableEncoder], hidden: Sequence[int],
-                 action_dim: int) -> None:
+                 action_dim: int, goal_width: int = 0) -> None:
         super().__init__()
         self.encoders = nn.ModuleList(encoders)
-        self.q = nn.ModuleList(mlp([context_dim + e.out_dim + action_dim, *hidden, 1]) for e in encoders)
+        self.q = nn.ModuleList(mlp([context_dim + e.out_dim + goal_width + action_dim, *hidden, 1]) for e in encoders)
+        self.goals = nn.ModuleList(SetEncoder(width=goal_width, out=goal_width) for _ in encoders) \
+            if goal_width else None
+        """Each network's own set encoder over a task's goals (`goal_width` > 0), else None."""
 
     def forward(self, x: Inputs, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         out = []
-        for encoder, q in zip(self.encoders, self.q, strict=True):
-            features = torch.cat([x.context, encoder(x.variables, x.types), u], dim=1)
+        goals: Any = self.goals if self.goals is not None else [None] * len(self.q)
+        for encoder, q, goal_net in zip(self.encoders, self.q, goals, strict=True):
+            features = torch.cat([state_features(x, encoder, goal_net), u], dim=1)  # type: ignore[arg-type]
             out.append(q(features).squeeze(1))
         return out[0], out[1]
 
@@ -198,7 +214,9 @@ class SACLearner:
     """Actor, twin critics, their Polyak targets, and the automatic entropy temperature (one SAC)."""
 
     def __init__(self, cfg: SACConfig, *, context_dim: int, var_dims: Sequence[int], slots: int,
-                 action_dim: int, seed: int) -> None:
+                 action_dim: int, seed: int, goal_width: int = 0) -> None:
+        """`goal_width` > 0: the actor and each critic also read a task's goals through their own set
+        encoder of that width (`Inputs.goals`)."""
         self.cfg = cfg
         self.action_dim = action_dim
 
@@ -206,9 +224,10 @@ class SACLearner:
             return VariableEncoder(var_dims, slots, cfg.feature_size)
 
         with seeded_torch(seed):
-            self.actor = Actor(context_dim, encoder(), cfg.hidden, action_dim, (cfg.log_std_min, cfg.log_std_max))
-            self.critic = TwinCritic(context_dim, (encoder(), encoder()), cfg.hidden, action_dim)
-            self.critic_target = TwinCritic(context_dim, (encoder(), encoder()), cfg.hidden, action_dim)
+            self.actor = Actor(context_dim, encoder(), cfg.hidden, action_dim, (cfg.log_std_min, cfg.log_std_max),
+                               goal_width)
+            self.critic = TwinCritic(context_dim, (encoder(), encoder()), cfg.hidden, action_dim, goal_width)
+            self.critic_target = TwinCritic(context_dim, (encoder(), encoder()), cfg.hidden, action_dim, goal_width)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.initial_alpha), requires_grad=True)

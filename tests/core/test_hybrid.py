@@ -80,9 +80,13 @@ def test_training_is_deterministic_under_a_seed(tmp_path: Path) -> None:
     assert any(not torch.equal(a["q_net"][n], c["q_net"][n]) for n in a["q_net"])
 
 
+TASKS = {"sample_tasks": True, "multi_goal_share": 0.6, "axis_share": 0.5}
+"""A task-conditioned run whose short runs still see tasks of several goals and tool axes."""
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("extra", [None, DEMOS, {**DEMOS, "demo_margin": 0.05}],
-                         ids=["plain", "demonstrations", "demonstrated-choices"])
+@pytest.mark.parametrize("extra", [None, DEMOS, {**DEMOS, "demo_margin": 0.05}, {**TASKS, **DEMOS}],
+                         ids=["plain", "demonstrations", "demonstrated-choices", "tasks"])
 def test_resume_continues_exactly(tmp_path: Path, extra: dict[str, object] | None) -> None:
     straight = _run(tmp_path / "straight", 30, extra=extra)
     _run(tmp_path / "split", 20, extra=extra)
@@ -169,6 +173,91 @@ def test_an_azimuth_invariant_hybrid_designs_the_same_arm_for_a_goal_turned_abou
         assert same is flag
 
 
+def test_a_hybrid_conditioned_on_tasks_reads_the_whole_task_in_any_goal_order(tmp_path: Path) -> None:
+    """With sample_tasks the episodes draw tasks of several goals and tool axes, and the networks read the whole
+    task through set encoders: the artifact says so, a bound task's Q-values and link do not depend on the order
+    of its goals but do on its goals, and the greedy mode designs for the task. With azimuth_invariant a task
+    turned about the base as a whole gets the same values."""
+    import json
+    import math
+
+    from armforge.arrangement import Arrangement
+    from armforge.designers.facade import greedy_screen
+    from armforge.rl.tasks import MAX_GOALS
+    from armforge.task import Task
+
+    result = train("hybrid", catalog="hebi-x", episodes=30, seed=0, out_dir=tmp_path,
+                   hyperparameters={**TINY, **TASKS, "azimuth_invariant": True})
+    artifact = load_policy(result.policy_path)
+    assert artifact.metadata["inputs"] == ["arrangement", "task"] and not artifact.reads_weights
+    lines = [json.loads(x) for x in result.metrics_path.read_text().splitlines() if '"return"' in x]
+    goals = [len(e["task"]["goals"]) if "task" in e else 1 for e in lines]
+    assert max(goals) > 1 and min(goals) == 1 and max(goals) <= MAX_GOALS
+    assert all(0.0 <= e["reach_fraction"] <= 1.0 for e in lines)
+
+    policy = HybridPolicy.from_artifact(artifact)
+    assert policy.layout.task_conditioned and policy.q_net.goals is not None
+    two = {"goals": [{"position": [0.3, 0.1, 0.2]}, {"position": [0.1, -0.3, 0.1], "tool_axis": [0.6, 0.0, -0.8]}]}
+    task = Task.parse(two)
+    reordered = Task.parse({"goals": two["goals"][::-1]})
+
+    def turned(v: list[float], angle: float = 2.0) -> list[float]:
+        return [v[0] * math.cos(angle) - v[1] * math.sin(angle), v[0] * math.sin(angle) + v[1] * math.cos(angle), v[2]]
+
+    rotated = Task.parse({"goals": [{"position": turned([0.3, 0.1, 0.2])},
+                                    {"position": turned([0.1, -0.3, 0.1]), "tool_axis": turned([0.6, 0.0, -0.8])}]})
+    empty = Arrangement(policy.catalog, ())
+    q, link = policy.conditioned_on(task, Weights()).q_values(empty, [0.0, 0.0, 0.0])
+    for other in (reordered, rotated):
+        q_other, link_other = policy.conditioned_on(other, Weights()).q_values(empty, [0.0, 0.0, 0.0])
+        assert q_other == pytest.approx(q, abs=1e-5) and link_other == pytest.approx(link, abs=1e-5)
+    q_first, _ = policy.q_values(empty, [0.3, 0.1, 0.2])  # unbound: the one-goal task at the goal named
+    assert not np.allclose(q_first[np.isfinite(q_first)], q[np.isfinite(q)], atol=1e-5)
+
+    made = design(two, policy=PolicySpec(result.policy_path, "greedy"))
+    bound = policy.conditioned_on(task, Weights())
+    # one rollout for the whole task (whichever goal the greedy mode names), screened as the greedy mode screens
+    assert made.evaluation.arrangement.slots == bound.greedy([9.0, 9.0, 9.0], excluded=greedy_screen(bound, task)).slots
+    assert len(made.to_json()["goals"]) == 2
+
+
+def test_the_hybrid_environment_conditioned_on_tasks_rewards_the_share_of_goals_and_relabels_with_its_poses(
+        ) -> None:
+    """HybridArm-v0 with conditioned=True: the terminal reward is the share of the task's goals reached, what
+    compute_reward gives for the episode's own achieved poses; a failed episode's hindsight copy asks for the
+    poses the arm achieved, and the same arm then reaches all of them."""
+    from armforge.rl.envs.hybrid import HybridArmEnv
+    from armforge.rl.hybrid import Layout, _hindsight
+    from armforge.rl.tasks import goal_features
+    from armforge.rl.vector import Step
+    from armforge.task import Task
+
+    env = HybridArmEnv("hebi-x", conditioned=True)
+    task = Task.parse({"goals": [{"position": [0.25, 0.1, 0.15]}, {"position": [-0.6, -0.6, 0.6]}]})
+    obs, info = env.reset(options={"task": task, "weights": {"joints": 0.025, "mass": 0.1}})
+    assert obs["goals"][:2, 0].tolist() == [1.0, 1.0] and obs["goals"][2:, 0].sum() == 0
+    names = [m.name for m in env.catalog.modules]
+    played, done = [], False
+    for name, values in (("X5-1", (0, 0)), ("X5-light-right", (0, 0)), ("X5-4", (0, 0)), ("X5-link", (0.25, 0.0)),
+                         ("gripper", (0, 0))):
+        state = obs["arrangement"]
+        obs, reward, done, _, step_info = env.step((names.index(name), np.array(values, dtype=np.float32)))
+        played.append(Step(state, names.index(name), np.zeros(2), float(reward), obs["arrangement"], done,
+                           info["action_mask"], step_info["action_mask"], step_info))
+        info = step_info
+    assert done and info["terminal"] == "end_effector"
+    assert not info["is_success"] and info["reach_fraction"] in (0.0, 0.5)  # the far goal is out of reach
+    own = env.compute_reward(env.achieved_poses.reshape(-1), goal_features(env.task, np.float64).reshape(-1), info)
+    assert float(own) == pytest.approx(played[-1].reward)
+    layout = Layout(env.max_modules, env.n_modules, env.link_index, goal_width=32)
+    copies = _hindsight(env, layout, played, 0)
+    assert len(copies) == 1
+    relabelled, rewards = copies[0]
+    assert relabelled["goals"][:, 0].sum() >= 1  # the goals with a feasible achieved pose
+    assert rewards[-1] == pytest.approx(info["step_penalty"] + 1.0)  # each relabelled goal is met by its own pose
+    assert rewards[:-1] == pytest.approx([s.info["step_penalty"] for s in played[:-1]])
+
+
 def test_demonstrations_play_the_default_designer_s_arm_for_the_episode_s_goal(tmp_path: Path) -> None:
     """With demo_share 1 every episode after the random ones builds the arm the default designer (the verified
     search) designs for its goal, links as fitted; the artifact records which designer taught it."""
@@ -244,7 +333,7 @@ def test_the_margin_term_teaches_the_dqn_the_demonstrated_choice() -> None:
     learner = _Learner(cfg, layout, 0, np.random.default_rng(0))
     state, goal = np.zeros(layout.state_dim, np.float32), np.array([0.3, 0.1, 0.2], np.float32)
     mask = hybrid_mask(cat, [], cat.max_modules)
-    x = layout.inputs(state, goal)
+    x = layout.inputs(state, {"goal": goal})
     with torch.no_grad():
         first = torch.where(torch.from_numpy(mask), learner.q_net(x)[0], -torch.inf).argmax().item()
     shown = int(next(k for k in np.flatnonzero(mask) if k != first and k != layout.link_index))

@@ -14,6 +14,11 @@ Observation (Box): [one-hot arrangement (max_modules * n_modules), per-slot desi
 (max_modules * 3: extension fraction, cos twist, sin twist; zeros for discrete modules and empty
 slots), goal (3, m)]. The goal-conditioned variant gives {"observation": the first two parts,
 "achieved_goal": tool position (m), "desired_goal": goal (m)} and a vectorised `compute_reward`.
+
+`conditioned=True` gives the episode a task and weights, as ModularArm-v0's conditioned variant
+(armforge.rl.envs.conditioning: tasks of several goals with tool axes or orientations and a payload, the
+reward the fraction of goals reached, achieved poses per goal for hindsight): the observation is then
+that Dict, its "arrangement" the first two parts above.
 """
 
 from __future__ import annotations
@@ -31,9 +36,18 @@ from armforge.catalog import Catalog, load_catalog
 from armforge.goal import GOAL_BOUND_M, Goal
 from armforge.objective import DEFAULT_WEIGHTS, Weights
 from armforge.reach import DEFAULT_TOLERANCE_M, ReachCache, ReachChecker
+from armforge.rl.envs.conditioning import (
+    ScreenedReach,
+    TaskReachSource,
+    condition_observation,
+    condition_spaces,
+    conditioned_rewards,
+    episode_condition,
+)
 from armforge.rl.envs.link_design import continuous_link
 from armforge.rl.envs.modular import (
     append_slot,
+    conditioned_outcome,
     encode,
     episode_goal,
     forbidden,
@@ -43,6 +57,7 @@ from armforge.rl.envs.modular import (
     step_reward,
     terminal_outcome,
 )
+from armforge.rl.tasks import Condition, cost_bound, no_poses, reward_scale
 from armforge.task import Task
 
 SLOT_VARIABLES = 3
@@ -86,10 +101,12 @@ class HybridArmEnv(gym.Env[Any, Any]):
                  goal: Sequence[float] | None = None, max_modules: int | None = None,
                  goal_conditioned: bool = False, checker: ReachChecker | None = None,
                  tolerance_m: float = DEFAULT_TOLERANCE_M, payload_kg: float = 0.0,
-                 safety_factor: float = 1.0) -> None:
+                 safety_factor: float = 1.0, conditioned: bool = False,
+                 screened: TaskReachSource | None = None) -> None:
         self.catalog = load_catalog(catalog) if isinstance(catalog, str) else catalog
         self.link_index, self.link = continuous_link(self.catalog)
         self.weights = weights or DEFAULT_WEIGHTS
+        self.fixed_weights = weights
         """The weights of the step penalties (a trainer conditioned on the weights sets them per episode)."""
         self.reward_scale = 1.0
         """s(w) the penalties are divided by (armforge.rl.tasks.reward_scale; 1 unless a trainer sets it)."""
@@ -103,6 +120,13 @@ class HybridArmEnv(gym.Env[Any, Any]):
         self.reach = ReachCache(checker if checker is not None else ReachChecker(), tolerance_m=tolerance_m,
                                 skip_beyond_reach=True)
         """reach(A, T) by PyBullet IK, cached; goals provably beyond the arm's length skip IK."""
+        self.screened: TaskReachSource = screened if screened is not None else ScreenedReach(self.reach)
+        """The conditioned episodes' reach check: the sound bound first, then the cache."""
+        self.conditioned = conditioned
+        self.bound = cost_bound(self.catalog, self.max_modules)
+        self.condition = Condition.of(self.task, self.weights)
+        """A conditioned episode's task and weights as the networks read them."""
+        self._poses = no_poses()
         self.n_modules = len(self.catalog)
         bounds = np.array(self.link.variable_bounds, dtype=np.float32)
         self.variable_low, self.variable_high = bounds[:, 0], bounds[:, 1]
@@ -110,7 +134,10 @@ class HybridArmEnv(gym.Env[Any, Any]):
                                           spaces.Box(self.variable_low, self.variable_high, dtype=np.float32)))
         width = self.max_modules * (self.n_modules + SLOT_VARIABLES)
         goal_space = spaces.Box(-GOAL_BOUND_M, GOAL_BOUND_M, shape=(3,), dtype=np.float32)
-        if goal_conditioned:
+        if conditioned:
+            self.observation_space = condition_spaces(spaces.Box(-1.0, 1.0, shape=(width,), dtype=np.float32),
+                                                      goal_conditioned)
+        elif goal_conditioned:
             self.observation_space: spaces.Space[Any] = spaces.Dict({
                 "observation": spaces.Box(-1.0, 1.0, shape=(width,), dtype=np.float32),
                 "achieved_goal": goal_space, "desired_goal": goal_space})
@@ -131,12 +158,21 @@ class HybridArmEnv(gym.Env[Any, Any]):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         super().reset(seed=seed)
-        self.task_goal = episode_goal(options, self.fixed_goal, self.np_random)
-        self.task = self.task.with_goal(self.task_goal)
+        if self.conditioned:
+            fixed = None if self.fixed_goal is None else self.task.with_goal(self.fixed_goal)
+            self.task, self.weights = episode_condition(options, self.np_random, fixed_task=fixed,
+                                                        fixed_weights=self.fixed_weights)
+            self.task_goal = self.task.goals[0]
+            self.reward_scale = reward_scale(self.weights, self.bound)
+            self.condition = Condition.of(self.task, self.weights)
+        else:
+            self.task_goal = episode_goal(options, self.fixed_goal, self.np_random)
+            self.task = self.task.with_goal(self.task_goal)
         self.goal = self.task_goal.array
         self.arrangement = Arrangement(self.catalog, ())
         self._achieved = np.zeros(3)
         self._achieved_feasible = True
+        self._poses = no_poses()
         return self._observation(), {"action_mask": self.action_masks()}
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -147,9 +183,14 @@ class HybridArmEnv(gym.Env[Any, Any]):
             else Slot(index)
         self.arrangement, info = append_slot(self.arrangement, slot, self.weights, self.reward_scale)
         info["slot_values"] = list(slot.values)
-        terminal, terminated, self._achieved = terminal_outcome(self.arrangement, self.task, self.reach,
-                                                                self.max_modules, info)
-        self._achieved_feasible = bool(info.get("achieved_feasible", True))
+        if self.conditioned:
+            terminal, terminated = conditioned_outcome(self.arrangement, self.task, self.screened,
+                                                       self.max_modules, info)
+            self._poses = info.get("achieved_poses", self._poses)
+        else:
+            terminal, terminated, self._achieved = terminal_outcome(self.arrangement, self.task, self.reach,
+                                                                    self.max_modules, info)
+            self._achieved_feasible = bool(info.get("achieved_feasible", True))
         return self._observation(), step_reward(info, terminal, self.action_masks()), terminated, False, info
 
     @property
@@ -160,13 +201,23 @@ class HybridArmEnv(gym.Env[Any, Any]):
         """
         return hindsight_position(self._achieved, self._achieved_feasible)
 
+    @property
+    def achieved_poses(self) -> np.ndarray:
+        """Conditioned episodes: the achieved pose per goal (MAX_GOALS, POSE_FEATURES), a row of zeros where
+        none is feasible (or before the arm is finished)."""
+        return self._poses.copy()
+
     def action_masks(self) -> np.ndarray:
         """Boolean (n_modules,) mask of the modules allowed now."""
         return hybrid_mask(self.catalog, self.indices, self.max_modules)
 
     def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray,
                        info: Mapping[str, Any] | Sequence[Mapping[str, Any]] | np.ndarray) -> np.ndarray:
-        """Rewards (batch,) the steps would have given with `desired_goal` (m); vectorised for HER."""
+        """Rewards (batch,) the steps would have given with `desired_goal`; vectorised for HER.
+
+        Conditioned: encoded goals and achieved poses (`conditioned_rewards`); else positions in m."""
+        if self.conditioned:
+            return conditioned_rewards(achieved_goal, desired_goal, info, self.tolerance_m)
         return relabelled_rewards(achieved_goal, desired_goal, info, self.tolerance_m)
 
     def state_vector(self) -> np.ndarray:
@@ -176,6 +227,8 @@ class HybridArmEnv(gym.Env[Any, Any]):
 
     def _observation(self) -> Any:
         state = self.state_vector()
+        if self.conditioned:
+            return condition_observation(state, self.condition, self._poses, self.goal_conditioned)
         goal = self.goal.astype(np.float32)
         if self.goal_conditioned:
             return {"observation": state, "achieved_goal": self._achieved.astype(np.float32), "desired_goal": goal}
