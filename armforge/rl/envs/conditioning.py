@@ -44,6 +44,7 @@ from armforge.rl.tasks import (
     draw_task,
     no_poses,
     pose_row,
+    reward_scale,
     task_reach,
 )
 from armforge.task import MAX_GOALS, Task
@@ -175,6 +176,18 @@ def episode_condition(options: Mapping[str, Any] | None, rng: np.random.Generato
     else:
         weights = WeightMix().draw(rng)
     return task, weights
+
+
+def start_conditioned(env: Any, options: Mapping[str, Any] | None) -> float:
+    """Begin a conditioned episode of a design environment (ModularArm-v0, HybridArm-v0): sets its `task` and
+    `weights` (`episode_condition`; its fixed goal and weights, if any, when `options` names none), its first goal
+    `task_goal` and the encoded `condition`; returns s(w), what its step penalties are divided by."""
+    fixed = None if env.fixed_goal is None else env.task.with_goal(env.fixed_goal)
+    env.task, env.weights = episode_condition(options, env.np_random, fixed_task=fixed,
+                                              fixed_weights=env.fixed_weights)
+    env.task_goal = env.task.goals[0]
+    env.condition = Condition.of(env.task, env.weights)
+    return reward_scale(env.weights, env.bound)
 
 
 def condition_spaces(arrangement_space: spaces.Box, goal_conditioned: bool) -> spaces.Dict:

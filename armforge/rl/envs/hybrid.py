@@ -42,22 +42,20 @@ from armforge.rl.envs.conditioning import (
     condition_observation,
     condition_spaces,
     conditioned_rewards,
-    episode_condition,
+    start_conditioned,
 )
 from armforge.rl.envs.link_design import continuous_link
 from armforge.rl.envs.modular import (
+    DesignOutcome,
     append_slot,
-    conditioned_outcome,
     encode,
     episode_goal,
     forbidden,
-    hindsight_position,
     refused_info,
     relabelled_rewards,
     step_reward,
-    terminal_outcome,
 )
-from armforge.rl.tasks import Condition, cost_bound, no_poses, reward_scale
+from armforge.rl.tasks import Condition, cost_bound, no_poses
 from armforge.task import Task
 
 SLOT_VARIABLES = 3
@@ -92,7 +90,7 @@ def clip_link_values(catalog: Catalog, values: Any) -> tuple[float, float]:
     return extension, twist
 
 
-class HybridArmEnv(gym.Env[Any, Any]):
+class HybridArmEnv(DesignOutcome, gym.Env[Any, Any]):
     """Parameterised-action design MDP. Action = (module index, (extension m, twist rad))."""
 
     metadata = {"render_modes": []}  # noqa: RUF012 - gymnasium's convention
@@ -159,12 +157,7 @@ class HybridArmEnv(gym.Env[Any, Any]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         super().reset(seed=seed)
         if self.conditioned:
-            fixed = None if self.fixed_goal is None else self.task.with_goal(self.fixed_goal)
-            self.task, self.weights = episode_condition(options, self.np_random, fixed_task=fixed,
-                                                        fixed_weights=self.fixed_weights)
-            self.task_goal = self.task.goals[0]
-            self.reward_scale = reward_scale(self.weights, self.bound)
-            self.condition = Condition.of(self.task, self.weights)
+            self.reward_scale = start_conditioned(self, options)
         else:
             self.task_goal = episode_goal(options, self.fixed_goal, self.np_random)
             self.task = self.task.with_goal(self.task_goal)
@@ -183,29 +176,8 @@ class HybridArmEnv(gym.Env[Any, Any]):
             else Slot(index)
         self.arrangement, info = append_slot(self.arrangement, slot, self.weights, self.reward_scale)
         info["slot_values"] = list(slot.values)
-        if self.conditioned:
-            terminal, terminated = conditioned_outcome(self.arrangement, self.task, self.screened,
-                                                       self.max_modules, info)
-            self._poses = info.get("achieved_poses", self._poses)
-        else:
-            terminal, terminated, self._achieved = terminal_outcome(self.arrangement, self.task, self.reach,
-                                                                    self.max_modules, info)
-            self._achieved_feasible = bool(info.get("achieved_feasible", True))
+        terminal, terminated = self._outcome(info)
         return self._observation(), step_reward(info, terminal, self.action_masks()), terminated, False, info
-
-    @property
-    def achieved_goal_m(self) -> np.ndarray:
-        """The tool position (3,) in m: the IK result once an end-effector ends the arm, else the zero pose.
-
-        NaN (3,) once the arm is finished in a pose that is not feasible: no goal counts as reached there.
-        """
-        return hindsight_position(self._achieved, self._achieved_feasible)
-
-    @property
-    def achieved_poses(self) -> np.ndarray:
-        """Conditioned episodes: the achieved pose per goal (MAX_GOALS, POSE_FEATURES), a row of zeros where
-        none is feasible (or before the arm is finished)."""
-        return self._poses.copy()
 
     def action_masks(self) -> np.ndarray:
         """Boolean (n_modules,) mask of the modules allowed now."""

@@ -47,10 +47,10 @@ from armforge.rl.envs.conditioning import (
     condition_observation,
     condition_spaces,
     conditioned_rewards,
-    episode_condition,
+    start_conditioned,
     task_outcome,
 )
-from armforge.rl.tasks import Condition, cost_bound, no_poses, reward_scale
+from armforge.rl.tasks import Condition, cost_bound, no_poses
 from armforge.task import Task
 
 VALIDATION_GOALS_M = tuple((v, v, v) for v in (0.1, 0.2, 0.3, 0.4, 0.5))
@@ -75,7 +75,50 @@ def encode(indices: Sequence[int], n_modules: int, max_modules: int) -> np.ndarr
     return out
 
 
-class ModularArmEnv(gym.Env[Any, np.int64]):
+class DesignOutcome:
+    """What both design environments do once a module is appended (ModularArm-v0 here, HybridArm-v0 in
+    hybrid.py): the step's outcome, and what the finished arm achieved for hindsight (the tool position of a
+    one-goal episode, the poses per goal of a conditioned one)."""
+
+    conditioned: bool
+    arrangement: Arrangement
+    task: Task
+    screened: TaskReachSource
+    reach: ReachCache
+    max_modules: int
+    _poses: np.ndarray
+    _achieved: np.ndarray
+    _achieved_feasible: bool
+
+    def _outcome(self, info: dict[str, Any]) -> tuple[float, bool]:
+        """(terminal reward, terminated) of the arrangement just appended to (`conditioned_outcome` or
+        `terminal_outcome`, which fill `info`); keeps what it achieved."""
+        if self.conditioned:
+            terminal, terminated = conditioned_outcome(self.arrangement, self.task, self.screened,
+                                                       self.max_modules, info)
+            self._poses = info.get("achieved_poses", self._poses)
+        else:
+            terminal, terminated, self._achieved = terminal_outcome(self.arrangement, self.task, self.reach,
+                                                                    self.max_modules, info)
+            self._achieved_feasible = bool(info.get("achieved_feasible", True))
+        return terminal, terminated
+
+    @property
+    def achieved_goal_m(self) -> np.ndarray:
+        """The tool position (3,) in m: the IK result once an end-effector ends the arm, else the zero pose.
+
+        NaN (3,) once the arm is finished in a pose that is not feasible: no goal counts as reached there.
+        """
+        return hindsight_position(self._achieved, self._achieved_feasible)
+
+    @property
+    def achieved_poses(self) -> np.ndarray:
+        """Conditioned episodes: the achieved pose per goal (MAX_GOALS, POSE_FEATURES), a row of zeros where
+        none is feasible (or before the arm is finished)."""
+        return self._poses.copy()
+
+
+class ModularArmEnv(DesignOutcome, gym.Env[Any, np.int64]):
     """The discrete modular-arm design MDP. Action = catalog module index (masked)."""
 
     metadata = {"render_modes": []}  # noqa: RUF012 - gymnasium's convention
@@ -142,12 +185,7 @@ class ModularArmEnv(gym.Env[Any, np.int64]):
               options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         super().reset(seed=seed)
         if self.conditioned:
-            fixed = None if self.fixed_goal is None else self.task.with_goal(self.fixed_goal)
-            self.task, self.weights = episode_condition(options, self.np_random, fixed_task=fixed,
-                                                        fixed_weights=self.fixed_weights)
-            self.task_goal = self.task.goals[0]
-            self.scale = reward_scale(self.weights, self.bound)
-            self.condition = Condition.of(self.task, self.weights)
+            self.scale = start_conditioned(self, options)
         else:
             self.task_goal = episode_goal(options, self.fixed_goal, self.np_random)
             self.task = self.task.with_goal(self.task_goal)
@@ -165,29 +203,8 @@ class ModularArmEnv(gym.Env[Any, np.int64]):
             return self._observation(), -1.0, True, False, refused_info(self.n_modules)
         self.indices.append(index)
         self.arrangement, info = append_slot(self.arrangement, Slot(index), self.weights, self.scale)
-        if self.conditioned:
-            terminal, terminated = conditioned_outcome(self.arrangement, self.task, self.screened,
-                                                       self.max_modules, info)
-            self._poses = info.get("achieved_poses", self._poses)
-        else:
-            terminal, terminated, self._achieved = terminal_outcome(self.arrangement, self.task, self.reach,
-                                                                    self.max_modules, info)
-            self._achieved_feasible = bool(info.get("achieved_feasible", True))
+        terminal, terminated = self._outcome(info)
         return self._observation(), step_reward(info, terminal, self.action_masks()), terminated, False, info
-
-    @property
-    def achieved_goal_m(self) -> np.ndarray:
-        """The tool position (3,) in m: the IK result once an end-effector ends the arm, else the zero pose.
-
-        NaN (3,) once the arm is finished in a pose that is not feasible: no goal counts as reached there.
-        """
-        return hindsight_position(self._achieved, self._achieved_feasible)
-
-    @property
-    def achieved_poses(self) -> np.ndarray:
-        """Conditioned episodes: the achieved pose per goal (MAX_GOALS, POSE_FEATURES), a row of zeros where
-        none is feasible (or before the arm is finished)."""
-        return self._poses.copy()
 
     def action_masks(self) -> np.ndarray:
         """Boolean (n_modules,) mask of the actions allowed now (sb3-contrib's maskable convention)."""
