@@ -218,7 +218,7 @@ def canonical_tasks(goals: torch.Tensor) -> torch.Tensor:
     c = torch.where(r > 0, centre[:, 0] / safe, torch.ones_like(r))[:, None]
     s = torch.where(r > 0, centre[:, 1] / safe, torch.zeros_like(r))[:, None]
     out = goals.clone()
-    for x in (1, 5, 9):  # position, tool z axis, orientation x axis: (x, y) turned by minus the first goal's angle
+    for x in (1, 5, 9):  # position, tool z axis, orientation x axis: (x, y) turned by minus the centre's angle
         out[:, :, x] = c * goals[:, :, x] + s * goals[:, :, x + 1]
         out[:, :, x + 1] = c * goals[:, :, x + 1] - s * goals[:, :, x]
     return out
