@@ -5,9 +5,11 @@
 
 For comparing guides (a shipped name such as hebi-x-dqn, or a .pt file such as a conditioned DQN not
 shipped) on the suites of `armforge tasks generate` (armforge/experiments/suites.py) at the default
-weights. Use the validation stream to choose; `armforge bench designers --suite` reports the default
-designer on the test stream. `--mode greedy` measures the learned designer alone (no search): a policy that
-reads tasks rolls out once for the whole task, any other once per goal (`armforge.designers.facade.greedy_design`).
+weights; each met task is checked again by yourdfpy's forward kinematics over the design's URDF at the
+reported angles (`armforge.experiments.verify.task_verified`). Use the validation stream to choose;
+`armforge bench designers --suite` reports the default designer on the test stream. `--mode greedy`
+measures the learned designer alone (no search): a policy that reads tasks rolls out once for the whole
+task, any other once per goal (`armforge.designers.facade.greedy_design`).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import time
 from armforge.designers.facade import design
 from armforge.designers.spec import PolicySpec
 from armforge.experiments.suites import generate, stream_seed
+from armforge.experiments.verify import task_verified
 from armforge.objective import Weights
 
 
@@ -32,16 +35,18 @@ def main() -> None:
     parser.add_argument("--stream", default="validation", choices=["validation", "test"])
     args = parser.parse_args()
     tasks = generate(args.suite, stream_seed(args.stream), args.count)
-    met, objectives, seconds = 0, [], []
+    met, verified, objectives, seconds = 0, 0, [], []
     for suite_task in tasks:
         start = time.perf_counter()
         result = design(suite_task.task, Weights(), policy=PolicySpec(args.policy, args.mode))
         seconds.append(time.perf_counter() - start)
         met += bool(result.reached)
+        verified += task_verified(result.evaluation)  # yourdfpy's kinematics over the URDF, not the reach check's
         objectives.append(result.evaluation.objective)
     print(json.dumps({"suite": args.suite, "stream": args.stream, "policy": args.policy, "mode": args.mode,
                       "tasks": len(tasks),
-                      "met": met, "mean_objective": round(statistics.mean(objectives), 4),
+                      "met": met, "independently_verified": verified,
+                      "mean_objective": round(statistics.mean(objectives), 4),
                       "median_design_s": round(statistics.median(seconds), 4)}))
 
 

@@ -61,7 +61,7 @@ from armforge.rl.dqn import BEST_GREEDY_NAME, SELECTION_SUCCESS, hindsight, mask
 from armforge.rl.envs.hybrid import SLOT_VARIABLES, HybridArmEnv, clip_link_values, encode_variables, hybrid_mask
 from armforge.rl.envs.link_design import continuous_link
 from armforge.rl.envs.modular import VALIDATION_GOALS_M, encode
-from armforge.rl.networks import SetEncoder, mlp
+from armforge.rl.networks import mlp
 from armforge.rl.optim import FlatAdam, load_adam_state
 from armforge.rl.replay import ReplayBuffer, Step, hindsight_goal
 from armforge.rl.rollout import Screen, greedy_rollout, rollout_objective
@@ -72,6 +72,7 @@ from armforge.rl.sac import (
     VariableEncoder,
     check_resumable,
     from_bounds,
+    goal_encoder,
     seeded_torch,
     single_thread,
     state_features,
@@ -111,7 +112,7 @@ class HybridQNet(nn.Module):
                  goal_width: int = 0) -> None:
         super().__init__()
         self.encoder = encoder
-        self.goals = SetEncoder(width=goal_width, out=goal_width) if goal_width else None
+        self.goals = goal_encoder(goal_width)
         """The set encoder over a task's goals (a hybrid trained with `sample_tasks`), else None."""
         self.body = mlp([context_dim + encoder.out_dim + goal_width, *hidden, n_actions])
 
@@ -647,7 +648,8 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
     width = layout.state_dim
     while episode < episodes:
         if tasks is not None:  # the episode's task and weights from the run's stream; the environment scales by s(w)
-            obs, info = env.reset(options=dict(zip(("task", "weights"), tasks.draw(), strict=True)))
+            task, episode_weights = tasks.draw()
+            obs, info = env.reset(options={"task": task, "weights": episode_weights})
         else:
             if conditioned:  # each episode's weights from the mix; penalties divided by s(w), as the DQN's
                 env.weights = weight_mix.draw(rng)
