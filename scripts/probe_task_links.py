@@ -40,14 +40,15 @@ from armforge.arrangement import Arrangement, Slot
 from armforge.designers.facade import design, greedy_design, load_designer
 from armforge.designers.link_fit import fit_task
 from armforge.designers.policy_search import BeamConfig, stronger_twins
-from armforge.designers.spec import PolicySpec
+from armforge.designers.spec import default_designer
 from armforge.errors import ArmforgeError
-from armforge.experiments.suites import generate, stream_seed
+from armforge.experiments.suites import SUITES, generate, stream_seed
 from armforge.objective import Weights
 from armforge.reach.cache import ReachCache
 from armforge.reach.evaluation import evaluate
 from armforge.rl.artifacts import load_checkpoint
 from armforge.rl.hybrid import HybridPolicy
+from armforge.rl.sac import to_bounds
 
 
 def hybrid(path: Path) -> HybridPolicy:
@@ -75,7 +76,7 @@ def search_arms(args: argparse.Namespace) -> None:
     tasks = generate(args.suite, stream_seed("validation"), args.count)
     for suite_task in tasks:
         task = suite_task.task
-        searched = design(task, Weights(), policy=PolicySpec("hebi-x-dqn", "search")).evaluation.arrangement
+        searched = design(task, Weights(), policy=default_designer()).evaluation.arrangement
         bound = designer.conditioned_on(task, Weights())
         arm = Arrangement.make(searched.catalog, [])
         for slot in searched.slots:
@@ -102,15 +103,12 @@ def demos(args: argparse.Namespace) -> None:
     data = {k: torch.from_numpy(v) for k, v in buffer["data"].items()}
     rows = data["goals"][:, :, 0].sum(dim=1) == args.goals
     x = policy.layout.inputs(data["state"][rows], {k: v[rows] for k, v in data.items()})
-    shown = data["u"][rows].double()
-    low, high = float(policy.low[0]), float(policy.high[0])
-    extension = (shown[:, 0] + 1) / 2 * (high - low) + low
-    twist = (shown[:, 1] + 1) * math.pi
+    shown = torch.from_numpy(to_bounds(data["u"][rows].numpy(), policy.low, policy.high))  # (extension m, twist rad)
+    extension, twist = shown[:, 0], shown[:, 1]
     with torch.no_grad():
-        own = policy.actor.greedy(x).double()
-    print(f"{int(rows.sum())} demonstrated links of {args.goals}-goal tasks in {args.run}")
-    print(summary("the run's actor", (own[:, 0] - shown[:, 0]) / 2 * (high - low),
-                  angle_between((own[:, 1] + 1) * math.pi, twist)))
+        own = torch.from_numpy(to_bounds(policy.actor.greedy(x).numpy(), policy.low, policy.high))
+    print(f"{len(shown)} demonstrated links of {args.goals}-goal tasks in {args.run}")
+    print(summary("the run's actor", own[:, 0] - extension, angle_between(own[:, 1], twist)))
 
     assert x.goals is not None  # a task-conditioned layout's inputs
     goals = x.goals.reshape(len(shown), -1)
@@ -174,7 +172,7 @@ def main() -> None:
     commands = parser.add_subparsers(dest="command", required=True)
     arms = commands.add_parser("search-arms", help="the search's arms with the actor's links")
     arms.add_argument("--policy", required=True, type=Path, help="a task-conditioned hybrid's .pt file")
-    arms.add_argument("--suite", required=True, choices=["tool-down", "pick-place", "obstacle"])
+    arms.add_argument("--suite", required=True, choices=list(SUITES))
     arms.add_argument("--count", type=int, default=30)
     shown = commands.add_parser("demos", help="how well the demonstrated links can be fitted")
     shown.add_argument("--run", required=True, type=Path, help="a training run's folder (policy.pt, checkpoint.pt)")
@@ -182,7 +180,7 @@ def main() -> None:
     shown.add_argument("--epochs", type=int, default=1500)
     fitted = commands.add_parser("greedy-fit", help="the greedy arm with its links fitted where it misses")
     fitted.add_argument("--policy", required=True, type=Path, help="a task-conditioned hybrid's .pt file")
-    fitted.add_argument("--suite", required=True, choices=["tool-down", "pick-place", "obstacle"])
+    fitted.add_argument("--suite", required=True, choices=list(SUITES))
     fitted.add_argument("--count", type=int, default=50)
     args = parser.parse_args()
     if getattr(args, "count", 1) < 1 or getattr(args, "epochs", 1) < 1:
