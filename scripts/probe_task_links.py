@@ -3,6 +3,7 @@
     .venv/bin/python scripts/probe_task_links.py search-arms --policy FILE --suite pick-place [--count 30]
     .venv/bin/python scripts/probe_task_links.py demos --run DIR --goals 2 [--epochs 1500]
     .venv/bin/python scripts/probe_task_links.py greedy-fit --policy FILE --suite pick-place [--count 50]
+    .venv/bin/python scripts/probe_task_links.py demo-starts --policy FILE [--tasks 2000] [--seed 21] [--twist 0]
 
 `search-arms`: for each task of a suite (validation stream), the default search's arm with every link
 replaced by the one the policy's actor sets, bound to the task: how many of those arms still meet the task
@@ -21,8 +22,17 @@ percentile of the extension).
 search's stronger twins for an overloaded actuator: one arm, no search over modules. Tasks met greedily and
 after the fit, mean F, median seconds per task.
 
-Validation stream only, seeded (torch 0), one process (one torch thread): these diagnose; they are not
-reported designer figures.
+`demo-starts`: would consistent demonstrations be learnable? Two-goal tasks with a tool axis from the training
+task sampler (pick-place's kind, `--seed`); for each, the default search's arm, and the same modules with every
+link fitted to the task again from one start (`--extension`, `--twist`: the same for every task and link;
+`fit_task`, one start, numpy kinematics only). The offline MLP of `demos` is then fitted, with a fifth of the
+tasks held out, to the searched links and to the refitted ones, reading what the actor reads (the arm so far
+and the task) or also the whole arm's modules (what the search knew when it chose the link); and, to see how
+the error falls with data, to the refitted links from about half the training tasks. `--policy` gives only the
+state layout.
+
+Validation stream only (`demo-starts`: the training task stream), seeded (torch 0), one process (one torch
+thread): these diagnose; they are not reported designer figures.
 """
 
 from __future__ import annotations
@@ -38,7 +48,7 @@ import torch
 
 from armforge.arrangement import Arrangement, Slot
 from armforge.designers.facade import design, greedy_design, load_designer
-from armforge.designers.link_fit import fit_task
+from armforge.designers.link_fit import FitConfig, fit_task
 from armforge.designers.policy_search import BeamConfig, stronger_twins
 from armforge.designers.spec import default_designer
 from armforge.errors import ArmforgeError
@@ -47,8 +57,11 @@ from armforge.objective import Weights
 from armforge.reach.cache import ReachCache
 from armforge.reach.evaluation import evaluate
 from armforge.rl.artifacts import load_checkpoint
+from armforge.rl.envs.hybrid import encode_variables
+from armforge.rl.envs.modular import encode
 from armforge.rl.hybrid import HybridPolicy
 from armforge.rl.sac import to_bounds
+from armforge.rl.tasks import TaskMix, TrainingTasks
 
 
 def hybrid(path: Path) -> HybridPolicy:
@@ -65,6 +78,8 @@ def angle_between(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def summary(tag: str, extension_m: torch.Tensor, twist_rad: torch.Tensor) -> str:
+    if len(extension_m) == 0:
+        return f"{tag}: no rows"
     mm = 1000 * extension_m.abs()
     return (f"{tag}: extension error median {mm.median():.1f} mm (p90 {mm.quantile(0.9):.1f}), "
             f"twist error median {math.degrees(float(twist_rad.median())):.1f} deg")
@@ -113,14 +128,22 @@ def demos(args: argparse.Namespace) -> None:
     assert x.goals is not None  # a task-conditioned layout's inputs
     goals = x.goals.reshape(len(shown), -1)
     features = torch.cat([x.context, x.variables.reshape(len(shown), -1), goals], dim=1)
-    target = torch.stack([4 * extension, torch.cos(twist), torch.sin(twist)], dim=1).float()
     keys = torch.unique(goals.sum(dim=1))
     held = torch.isin(goals.sum(dim=1), keys[torch.randperm(len(keys))][: len(keys) // 5])
+    offline_fit("offline MLP", features, extension, twist, held, args.epochs)
+
+
+def offline_fit(tag: str, features: torch.Tensor, extension: torch.Tensor, twist: torch.Tensor, held: torch.Tensor,
+                epochs: int, unused: torch.Tensor | None = None) -> None:
+    """A fresh three-layer MLP (512 wide) fitted to (extension m, twist rad) from `features` on the rows neither
+    `held` nor `unused`; prints its errors on those training rows and on the held-out rows."""
+    target = torch.stack([4 * extension, torch.cos(twist), torch.sin(twist)], dim=1).float()
     net = torch.nn.Sequential(torch.nn.Linear(features.shape[1], 512), torch.nn.ReLU(), torch.nn.Linear(512, 512),
                               torch.nn.ReLU(), torch.nn.Linear(512, 512), torch.nn.ReLU(), torch.nn.Linear(512, 3))
     optimiser = torch.optim.Adam(net.parameters(), lr=1e-3)
-    train = torch.nonzero(~held).squeeze(1)
-    for _ in range(args.epochs):
+    training = ~held if unused is None else ~held & ~unused
+    train = torch.nonzero(training).squeeze(1)
+    for _ in range(epochs):
         order = train[torch.randperm(len(train))]
         for start in range(0, len(order), 256):
             batch = order[start:start + 256]
@@ -132,9 +155,77 @@ def demos(args: argparse.Namespace) -> None:
         predicted = net(features)
     extension_error = (predicted[:, 0] - target[:, 0]) / 4
     twist_error = angle_between(torch.atan2(predicted[:, 2], predicted[:, 1]), torch.atan2(target[:, 2], target[:, 1]))
-    for tag, part in ((f"offline MLP, {int((~held).sum())} training rows", ~held),
-                      (f"offline MLP, {int(held.sum())} held-out rows", held)):
-        print(summary(tag, extension_error[part], twist_error[part]))
+    for part, rows in (("training rows", training), ("held-out rows", held)):
+        print(summary(f"{tag}, {int(rows.sum())} {part}", extension_error[rows], twist_error[rows]))
+
+
+def demo_starts(args: argparse.Namespace) -> None:
+    torch.manual_seed(0)
+    torch.set_num_threads(1)
+    layout = hybrid(args.policy).layout
+    if not layout.task_conditioned:
+        raise SystemExit(f"{args.policy} was not trained with sample_tasks: its networks read no task")
+    tasks = TrainingTasks(args.seed, TaskMix(multi_goal=1.0, max_goals=2, axis=1.0, payload=0.0))
+    start_values = (args.extension, math.radians(args.twist))
+    rows: dict[str, list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]] = {"searched": [], "refitted": []}
+    conditions: list[dict[str, np.ndarray]] = []
+    met = refitted = 0
+    for _ in range(args.tasks):
+        task, _ = tasks.draw()
+        made = design(task, Weights(), policy=default_designer()).evaluation
+        if not made.reach.reached:
+            continue
+        met += 1
+        arm = made.arrangement
+        catalog, link = arm.catalog, arm.catalog.continuous_link
+        if link is None:
+            raise SystemExit(f"catalog {catalog.name} has no continuous link to fit")
+        arms = {"searched": arm}
+        canonical = Arrangement.make(catalog, [Slot(link, start_values) if catalog.modules[s.index].group == "link"
+                                               else s for s in arm.slots])
+        fit = fit_task(canonical, task, rng=np.random.default_rng(0), config=FitConfig(starts=1, max_evaluations=400))
+        if fit.arrangement is not None:
+            refitted += 1
+            arms["refitted"] = fit.arrangement
+        conditions.append(layout.condition(task, Weights()))
+        for name, built in arms.items():
+            whole = encode([s.index for s in built.slots], len(catalog), layout.max_modules)
+            prefix = Arrangement.make(catalog, [])
+            for slot in built.slots:
+                module = catalog.modules[slot.index]
+                if module.group == "link":
+                    state = np.concatenate([encode([s.index for s in prefix.slots], len(catalog), layout.max_modules),
+                                            encode_variables(prefix, layout.max_modules)])
+                    shown = np.array(module.link_extension_twist(slot.values))
+                    rows[name].append((len(conditions) - 1, state, whole, shown))
+                prefix = prefix.append(slot)
+    print(f"{args.tasks} training-stream two-goal tasks with a tool axis (seed {args.seed}): the search met {met}, "
+          f"a fit from (extension {args.extension} m, twist {args.twist} deg) met {refitted} (numpy kinematics)")
+    held_tasks = np.random.default_rng(0).permutation(len(conditions))[: len(conditions) // 5]
+    with_refit = {task for task, *_ in rows["refitted"]}
+    cases = (("searched links", "searched", None), ("refitted links", "refitted", None),
+             ("searched links, refitted tasks", "searched", with_refit))
+    for tag, name, only in cases:
+        picked = [r for r in rows[name] if only is None or r[0] in only]
+        task_of = np.array([r[0] for r in picked])
+        condition = {k: np.stack([conditions[t][k] for t in task_of]) for k in conditions[0]}
+        x = layout.inputs(np.stack([r[1] for r in picked]), condition)
+        assert x.goals is not None
+        n = len(picked)
+        values = torch.from_numpy(np.stack([r[3] for r in picked]))
+        held = torch.from_numpy(np.isin(task_of, held_tasks))
+        base = [x.context, x.variables.reshape(n, -1), x.goals.reshape(n, -1)]
+        modules = torch.from_numpy(np.stack([r[2] for r in picked])).float()
+        for features, what in ((base, "the prefix"), (base + [modules], "the whole arm's modules")):
+            torch.manual_seed(0)
+            offline_fit(f"{tag}, reading {what}", torch.cat(features, dim=1), values[:, 0], values[:, 1], held,
+                        args.epochs)
+        if name == "refitted":  # how the held-out error falls with the data: half the training tasks
+            torch.manual_seed(0)
+            unused = torch.from_numpy(np.isin(task_of, np.random.default_rng(1).permutation(len(conditions))
+                                              [: len(conditions) // 2]))
+            offline_fit(f"{tag}, reading the prefix, about half the training tasks", torch.cat(base, dim=1),
+                        values[:, 0], values[:, 1], held, args.epochs, unused)
 
 
 def greedy_fit(args: argparse.Namespace) -> None:
@@ -182,11 +273,22 @@ def main() -> None:
     fitted.add_argument("--policy", required=True, type=Path, help="a task-conditioned hybrid's .pt file")
     fitted.add_argument("--suite", required=True, choices=list(SUITES))
     fitted.add_argument("--count", type=int, default=50)
+    starts = commands.add_parser("demo-starts", help="the search's two-goal links against links fitted from one start")
+    starts.add_argument("--policy", required=True, type=Path, help="a task-conditioned hybrid's .pt file (its layout)")
+    starts.add_argument("--tasks", type=int, default=2000)
+    starts.add_argument("--seed", type=int, default=21, help="the training task stream's seed")
+    starts.add_argument("--extension", type=float, default=0.15, help="every link's start extension (m)")
+    starts.add_argument("--twist", type=float, default=0.0, help="every link's start twist (deg)")
+    starts.add_argument("--epochs", type=int, default=600)
     args = parser.parse_args()
-    if getattr(args, "count", 1) < 1 or getattr(args, "epochs", 1) < 1:
-        parser.error("--count and --epochs must be at least 1")
+    if getattr(args, "count", 1) < 1 or getattr(args, "epochs", 1) < 1 or getattr(args, "tasks", 5) < 5:
+        parser.error("--count and --epochs must be at least 1, --tasks at least 5")
+    if not (math.isfinite(getattr(args, "extension", 0.0)) and 0 <= getattr(args, "extension", 0.0) <= 0.75
+            and math.isfinite(getattr(args, "twist", 0.0)) and 0 <= getattr(args, "twist", 0.0) <= 360):
+        parser.error("--extension must be in [0, 0.75] m and --twist in [0, 360] deg")
     try:
-        {"search-arms": search_arms, "demos": demos, "greedy-fit": greedy_fit}[args.command](args)
+        {"search-arms": search_arms, "demos": demos, "greedy-fit": greedy_fit,
+         "demo-starts": demo_starts}[args.command](args)
     except (ArmforgeError, OSError) as exc:  # e.g. a missing or unreadable file
         raise SystemExit(f"probe_task_links: {exc}") from None
 
