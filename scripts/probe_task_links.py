@@ -4,6 +4,7 @@
     .venv/bin/python scripts/probe_task_links.py demos --run DIR --goals 2 [--epochs 1500]
     .venv/bin/python scripts/probe_task_links.py greedy-fit --policy FILE --suite pick-place [--count 50]
     .venv/bin/python scripts/probe_task_links.py demo-starts --policy FILE [--tasks 2000] [--seed 21] [--twist 0]
+        [--reach-check]
 
 `search-arms`: for each task of a suite (validation stream), the default search's arm with every link
 replaced by the one the policy's actor sets, bound to the task: how many of those arms still meet the task
@@ -28,8 +29,9 @@ link fitted to the task again from one start (`--extension`, `--twist`: the same
 `fit_task`, one start, numpy kinematics only). The offline MLP of `demos` is then fitted, with a fifth of the
 tasks held out, to the searched links and to the refitted ones, reading what the actor reads (the arm so far
 and the task) or also the whole arm's modules (what the search knew when it chose the link); and, to see how
-the error falls with data, to the refitted links from about half the training tasks. `--policy` gives only the
-state layout.
+the error falls with data, to the refitted links from about half the training tasks. With `--reach-check`,
+each held-out task's refitted arm is reach-checked (PyBullet) as refitted, with its links' predicted extension
+and twist, and with either alone, to see which error makes the arm miss. `--policy` gives only the state layout.
 
 Validation stream only (`demo-starts`: the training task stream), seeded (torch 0), one process (one torch
 thread): these diagnose; they are not reported designer figures.
@@ -62,6 +64,7 @@ from armforge.rl.envs.modular import encode
 from armforge.rl.hybrid import HybridPolicy
 from armforge.rl.sac import to_bounds
 from armforge.rl.tasks import TaskMix, TrainingTasks
+from armforge.task import Task
 
 
 def hybrid(path: Path) -> HybridPolicy:
@@ -134,9 +137,10 @@ def demos(args: argparse.Namespace) -> None:
 
 
 def offline_fit(tag: str, features: torch.Tensor, extension: torch.Tensor, twist: torch.Tensor, held: torch.Tensor,
-                epochs: int, unused: torch.Tensor | None = None) -> None:
+                epochs: int, unused: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """A fresh three-layer MLP (512 wide) fitted to (extension m, twist rad) from `features` on the rows neither
-    `held` nor `unused`; prints its errors on those training rows and on the held-out rows."""
+    `held` nor `unused`; prints its errors on those training rows and on the held-out rows and returns its
+    (extension m, twist rad) for every row."""
     target = torch.stack([4 * extension, torch.cos(twist), torch.sin(twist)], dim=1).float()
     net = torch.nn.Sequential(torch.nn.Linear(features.shape[1], 512), torch.nn.ReLU(), torch.nn.Linear(512, 512),
                               torch.nn.ReLU(), torch.nn.Linear(512, 512), torch.nn.ReLU(), torch.nn.Linear(512, 3))
@@ -157,6 +161,7 @@ def offline_fit(tag: str, features: torch.Tensor, extension: torch.Tensor, twist
     twist_error = angle_between(torch.atan2(predicted[:, 2], predicted[:, 1]), torch.atan2(target[:, 2], target[:, 1]))
     for part, rows in (("training rows", training), ("held-out rows", held)):
         print(summary(f"{tag}, {int(rows.sum())} {part}", extension_error[rows], twist_error[rows]))
+    return predicted[:, 0] / 4, torch.atan2(predicted[:, 2], predicted[:, 1])
 
 
 def demo_starts(args: argparse.Namespace) -> None:
@@ -167,8 +172,9 @@ def demo_starts(args: argparse.Namespace) -> None:
         raise SystemExit(f"{args.policy} was not trained with sample_tasks: its networks read no task")
     tasks = TrainingTasks(args.seed, TaskMix(multi_goal=1.0, max_goals=2, axis=1.0, payload=0.0))
     start_values = (args.extension, math.radians(args.twist))
-    rows: dict[str, list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]] = {"searched": [], "refitted": []}
+    rows: dict[str, list[tuple[int, np.ndarray, np.ndarray, np.ndarray, int]]] = {"searched": [], "refitted": []}
     conditions: list[dict[str, np.ndarray]] = []
+    kept: list[tuple[Task, Arrangement | None]] = []  # per task with rows: the task and its refitted arm
     met = refitted = 0
     for _ in range(args.tasks):
         task, _ = tasks.draw()
@@ -188,16 +194,17 @@ def demo_starts(args: argparse.Namespace) -> None:
             refitted += 1
             arms["refitted"] = fit.arrangement
         conditions.append(layout.condition(task, Weights()))
+        kept.append((task, fit.arrangement))
         for name, built in arms.items():
             whole = encode([s.index for s in built.slots], len(catalog), layout.max_modules)
             prefix = Arrangement.make(catalog, [])
-            for slot in built.slots:
+            for position, slot in enumerate(built.slots):
                 module = catalog.modules[slot.index]
                 if module.group == "link":
                     state = np.concatenate([encode([s.index for s in prefix.slots], len(catalog), layout.max_modules),
                                             encode_variables(prefix, layout.max_modules)])
                     shown = np.array(module.link_extension_twist(slot.values))
-                    rows[name].append((len(conditions) - 1, state, whole, shown))
+                    rows[name].append((len(conditions) - 1, state, whole, shown, position))
                 prefix = prefix.append(slot)
     print(f"{args.tasks} training-stream two-goal tasks with a tool axis (seed {args.seed}): the search met {met}, "
           f"a fit from (extension {args.extension} m, twist {args.twist} deg) met {refitted} (numpy kinematics)")
@@ -218,8 +225,10 @@ def demo_starts(args: argparse.Namespace) -> None:
         modules = torch.from_numpy(np.stack([r[2] for r in picked])).float()
         for features, what in ((base, "the prefix"), (base + [modules], "the whole arm's modules")):
             torch.manual_seed(0)
-            offline_fit(f"{tag}, reading {what}", torch.cat(features, dim=1), values[:, 0], values[:, 1], held,
-                        args.epochs)
+            predicted = offline_fit(f"{tag}, reading {what}", torch.cat(features, dim=1), values[:, 0], values[:, 1],
+                                    held, args.epochs)
+            if name == "refitted" and what == "the prefix" and args.reach_check:
+                reach_check(kept, picked, predicted, held)
         if name == "refitted":  # how the held-out error falls with the data: half the training tasks
             torch.manual_seed(0)
             unused = torch.from_numpy(np.isin(task_of, np.random.default_rng(1).permutation(len(conditions))
@@ -258,6 +267,35 @@ def greedy_fit(args: argparse.Namespace) -> None:
           f"mean F {statistics.mean(objectives):.3f}, median {statistics.median(seconds):.3f} s per task")
 
 
+def reach_check(kept: list[tuple[Task, Arrangement | None]], picked: list[tuple[int, np.ndarray, np.ndarray,
+                np.ndarray, int]], predicted: tuple[torch.Tensor, torch.Tensor], held: torch.Tensor) -> None:
+    """Which error makes an arm miss: each held-out task's refitted arm with its links' predicted extension and
+    twist, the predicted extension alone (the refitted twist) or the predicted twist alone, reach-checked against
+    the task (PyBullet, as designs are), beside the refitted arm itself."""
+    by_task: dict[int, list[tuple[int, float, float]]] = {}
+    for row in torch.nonzero(held).squeeze(1).tolist():
+        task_index, *_, position = picked[row]
+        by_task.setdefault(task_index, []).append((position, float(predicted[0][row]), float(predicted[1][row])))
+    variants = ("the refitted arm", "predicted extension and twist", "predicted extension only",
+                "predicted twist only")
+    met = dict.fromkeys(variants, 0)
+    for task_index, links in by_task.items():
+        task, arm = kept[task_index]
+        assert arm is not None  # a task with refitted rows has its refitted arm
+        low, high = arm.catalog.modules[arm.slots[links[0][0]].index].variable_bounds[0]
+        for variant in variants:
+            slots = list(arm.slots)
+            for position, extension, twist in links:
+                e, t = slots[position].values
+                e = min(max(extension, low), high) if "extension" in variant else e
+                t = twist % (2 * math.pi) if "twist" in variant else t
+                slots[position] = Slot(slots[position].index, (e, t))
+            checked = Arrangement.make(arm.catalog, slots)
+            met[variant] += evaluate(checked, task, Weights(), cache=ReachCache(rng=np.random.default_rng(0))
+                                     ).reach.reached
+    print(f"held-out tasks met (reach check), of {len(by_task)}: " + ", ".join(f"{k} {v}" for k, v in met.items()))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -280,6 +318,8 @@ def main() -> None:
     starts.add_argument("--extension", type=float, default=0.15, help="every link's start extension (m)")
     starts.add_argument("--twist", type=float, default=0.0, help="every link's start twist (deg)")
     starts.add_argument("--epochs", type=int, default=600)
+    starts.add_argument("--reach-check", action="store_true",
+                        help="also reach-check held-out tasks' refitted arms with predicted links")
     args = parser.parse_args()
     if getattr(args, "count", 1) < 1 or getattr(args, "epochs", 1) < 1 or getattr(args, "tasks", 5) < 5:
         parser.error("--count and --epochs must be at least 1, --tasks at least 5")
