@@ -43,7 +43,9 @@ import argparse
 import math
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -59,9 +61,9 @@ from armforge.objective import Weights
 from armforge.reach.cache import ReachCache
 from armforge.reach.evaluation import evaluate
 from armforge.rl.artifacts import load_checkpoint
-from armforge.rl.envs.hybrid import encode_variables
+from armforge.rl.envs.hybrid import clip_link_values
 from armforge.rl.envs.modular import encode
-from armforge.rl.hybrid import HybridPolicy
+from armforge.rl.hybrid import HybridPolicy, state_vector
 from armforge.rl.sac import to_bounds
 from armforge.rl.tasks import TaskMix, TrainingTasks
 from armforge.task import Task
@@ -164,6 +166,21 @@ def offline_fit(tag: str, features: torch.Tensor, extension: torch.Tensor, twist
     return predicted[:, 0] / 4, torch.atan2(predicted[:, 2], predicted[:, 1])
 
 
+class LinkRow(NamedTuple):
+    """One demonstrated link of `demo-starts`: what the actor would read when setting it, and its values."""
+
+    task: int
+    """Index of its task among those the search met."""
+    state: np.ndarray
+    """The arm before the link (`state_vector`)."""
+    modules: np.ndarray
+    """The whole arm's modules, one-hot (what the search knew)."""
+    values: np.ndarray
+    """(extension m, twist rad)."""
+    position: int
+    """Its slot in the arm."""
+
+
 def demo_starts(args: argparse.Namespace) -> None:
     torch.manual_seed(0)
     torch.set_num_threads(1)
@@ -172,7 +189,7 @@ def demo_starts(args: argparse.Namespace) -> None:
         raise SystemExit(f"{args.policy} was not trained with sample_tasks: its networks read no task")
     tasks = TrainingTasks(args.seed, TaskMix(multi_goal=1.0, max_goals=2, axis=1.0, payload=0.0))
     start_values = (args.extension, math.radians(args.twist))
-    rows: dict[str, list[tuple[int, np.ndarray, np.ndarray, np.ndarray, int]]] = {"searched": [], "refitted": []}
+    rows: dict[str, list[LinkRow]] = {"searched": [], "refitted": []}
     conditions: list[dict[str, np.ndarray]] = []
     kept: list[tuple[Task, Arrangement | None]] = []  # per task with rows: the task and its refitted arm
     met = refitted = 0
@@ -201,28 +218,26 @@ def demo_starts(args: argparse.Namespace) -> None:
             for position, slot in enumerate(built.slots):
                 module = catalog.modules[slot.index]
                 if module.group == "link":
-                    state = np.concatenate([encode([s.index for s in prefix.slots], len(catalog), layout.max_modules),
-                                            encode_variables(prefix, layout.max_modules)])
-                    shown = np.array(module.link_extension_twist(slot.values))
-                    rows[name].append((len(conditions) - 1, state, whole, shown, position))
+                    rows[name].append(LinkRow(len(conditions) - 1, state_vector(catalog, prefix, layout.max_modules),
+                                              whole, np.array(module.link_extension_twist(slot.values)), position))
                 prefix = prefix.append(slot)
     print(f"{args.tasks} training-stream two-goal tasks with a tool axis (seed {args.seed}): the search met {met}, "
           f"a fit from (extension {args.extension} m, twist {args.twist} deg) met {refitted} (numpy kinematics)")
     held_tasks = np.random.default_rng(0).permutation(len(conditions))[: len(conditions) // 5]
-    with_refit = {task for task, *_ in rows["refitted"]}
+    with_refit = {r.task for r in rows["refitted"]}
     cases = (("searched links", "searched", None), ("refitted links", "refitted", None),
              ("searched links, refitted tasks", "searched", with_refit))
     for tag, name, only in cases:
-        picked = [r for r in rows[name] if only is None or r[0] in only]
-        task_of = np.array([r[0] for r in picked])
+        picked = [r for r in rows[name] if only is None or r.task in only]
+        task_of = np.array([r.task for r in picked])
         condition = {k: np.stack([conditions[t][k] for t in task_of]) for k in conditions[0]}
-        x = layout.inputs(np.stack([r[1] for r in picked]), condition)
+        x = layout.inputs(np.stack([r.state for r in picked]), condition)
         assert x.goals is not None
         n = len(picked)
-        values = torch.from_numpy(np.stack([r[3] for r in picked]))
+        values = torch.from_numpy(np.stack([r.values for r in picked]))
         held = torch.from_numpy(np.isin(task_of, held_tasks))
         base = [x.context, x.variables.reshape(n, -1), x.goals.reshape(n, -1)]
-        modules = torch.from_numpy(np.stack([r[2] for r in picked])).float()
+        modules = torch.from_numpy(np.stack([r.modules for r in picked])).float()
         for features, what in ((base, "the prefix"), (base + [modules], "the whole arm's modules")):
             torch.manual_seed(0)
             predicted = offline_fit(f"{tag}, reading {what}", torch.cat(features, dim=1), values[:, 0], values[:, 1],
@@ -235,6 +250,34 @@ def demo_starts(args: argparse.Namespace) -> None:
                                               [: len(conditions) // 2]))
             offline_fit(f"{tag}, reading the prefix, about half the training tasks", torch.cat(base, dim=1),
                         values[:, 0], values[:, 1], held, args.epochs, unused)
+
+
+def reach_check(kept: list[tuple[Task, Arrangement | None]], picked: list[LinkRow],
+                predicted: tuple[torch.Tensor, torch.Tensor], held: torch.Tensor) -> None:
+    """Which error makes an arm miss: each held-out task's refitted arm with its links' predicted extension and
+    twist, the predicted extension alone (the refitted twist) or the predicted twist alone, reach-checked against
+    the task (PyBullet, as designs are), beside the refitted arm itself."""
+    by_task: dict[int, list[tuple[int, float, float]]] = {}
+    for row in torch.nonzero(held).squeeze(1).tolist():
+        by_task.setdefault(picked[row].task, []).append(
+            (picked[row].position, float(predicted[0][row]), float(predicted[1][row])))
+    variants = ("the refitted arm", "predicted extension and twist", "predicted extension only",
+                "predicted twist only")
+    met = dict.fromkeys(variants, 0)
+    for task_index, links in by_task.items():
+        task, arm = kept[task_index]
+        assert arm is not None  # a task with refitted rows has its refitted arm
+        for variant in variants:
+            slots = list(arm.slots)
+            for position, extension, twist in links:
+                e, t = clip_link_values(arm.catalog, (extension, twist % (2 * math.pi)))
+                refitted_e, refitted_t = slots[position].values
+                slots[position] = Slot(slots[position].index, (e if "extension" in variant else refitted_e,
+                                                               t if "twist" in variant else refitted_t))
+            checked = Arrangement.make(arm.catalog, slots)
+            met[variant] += evaluate(checked, task, Weights(), cache=ReachCache(rng=np.random.default_rng(0))
+                                     ).reach.reached
+    print(f"held-out tasks met (reach check), of {len(by_task)}: " + ", ".join(f"{k} {v}" for k, v in met.items()))
 
 
 def greedy_fit(args: argparse.Namespace) -> None:
@@ -267,65 +310,48 @@ def greedy_fit(args: argparse.Namespace) -> None:
           f"mean F {statistics.mean(objectives):.3f}, median {statistics.median(seconds):.3f} s per task")
 
 
-def reach_check(kept: list[tuple[Task, Arrangement | None]], picked: list[tuple[int, np.ndarray, np.ndarray,
-                np.ndarray, int]], predicted: tuple[torch.Tensor, torch.Tensor], held: torch.Tensor) -> None:
-    """Which error makes an arm miss: each held-out task's refitted arm with its links' predicted extension and
-    twist, the predicted extension alone (the refitted twist) or the predicted twist alone, reach-checked against
-    the task (PyBullet, as designs are), beside the refitted arm itself."""
-    by_task: dict[int, list[tuple[int, float, float]]] = {}
-    for row in torch.nonzero(held).squeeze(1).tolist():
-        task_index, *_, position = picked[row]
-        by_task.setdefault(task_index, []).append((position, float(predicted[0][row]), float(predicted[1][row])))
-    variants = ("the refitted arm", "predicted extension and twist", "predicted extension only",
-                "predicted twist only")
-    met = dict.fromkeys(variants, 0)
-    for task_index, links in by_task.items():
-        task, arm = kept[task_index]
-        assert arm is not None  # a task with refitted rows has its refitted arm
-        low, high = arm.catalog.modules[arm.slots[links[0][0]].index].variable_bounds[0]
-        for variant in variants:
-            slots = list(arm.slots)
-            for position, extension, twist in links:
-                e, t = slots[position].values
-                e = min(max(extension, low), high) if "extension" in variant else e
-                t = twist % (2 * math.pi) if "twist" in variant else t
-                slots[position] = Slot(slots[position].index, (e, t))
-            checked = Arrangement.make(arm.catalog, slots)
-            met[variant] += evaluate(checked, task, Weights(), cache=ReachCache(rng=np.random.default_rng(0))
-                                     ).reach.reached
-    print(f"held-out tasks met (reach check), of {len(by_task)}: " + ", ".join(f"{k} {v}" for k, v in met.items()))
+def bounded(kind: Callable[[str], float], low: float, high: float = math.inf) -> Callable[[str], float]:
+    """An argparse type: a finite `kind` (int or float) in [low, high], or an error naming the range."""
+    def parse(text: str) -> float:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not (math.isfinite(value) and low <= value <= high):
+            wanted = f"at least {low}" if high == math.inf else f"in [{low}, {high}]"
+            raise argparse.ArgumentTypeError(f"{text} must be {wanted}")
+        return value
+    return parse
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
-    arms = commands.add_parser("search-arms", help="the search's arms with the actor's links")
-    arms.add_argument("--policy", required=True, type=Path, help="a task-conditioned hybrid's .pt file")
-    arms.add_argument("--suite", required=True, choices=list(SUITES))
-    arms.add_argument("--count", type=int, default=30)
+    count = bounded(int, 1)
+
+    def suite_probe(name: str, text: str, tasks: int) -> None:
+        probe = commands.add_parser(name, help=text)
+        probe.add_argument("--policy", required=True, type=Path, help="a task-conditioned hybrid's .pt file")
+        probe.add_argument("--suite", required=True, choices=list(SUITES))
+        probe.add_argument("--count", type=count, default=tasks)
+
+    suite_probe("search-arms", "the search's arms with the actor's links", 30)
     shown = commands.add_parser("demos", help="how well the demonstrated links can be fitted")
     shown.add_argument("--run", required=True, type=Path, help="a training run's folder (policy.pt, checkpoint.pt)")
     shown.add_argument("--goals", type=int, default=2, choices=[1, 2, 3])
-    shown.add_argument("--epochs", type=int, default=1500)
-    fitted = commands.add_parser("greedy-fit", help="the greedy arm with its links fitted where it misses")
-    fitted.add_argument("--policy", required=True, type=Path, help="a task-conditioned hybrid's .pt file")
-    fitted.add_argument("--suite", required=True, choices=list(SUITES))
-    fitted.add_argument("--count", type=int, default=50)
+    shown.add_argument("--epochs", type=count, default=1500)
+    suite_probe("greedy-fit", "the greedy arm with its links fitted where it misses", 50)
     starts = commands.add_parser("demo-starts", help="the search's two-goal links against links fitted from one start")
     starts.add_argument("--policy", required=True, type=Path, help="a task-conditioned hybrid's .pt file (its layout)")
-    starts.add_argument("--tasks", type=int, default=2000)
-    starts.add_argument("--seed", type=int, default=21, help="the training task stream's seed")
-    starts.add_argument("--extension", type=float, default=0.15, help="every link's start extension (m)")
-    starts.add_argument("--twist", type=float, default=0.0, help="every link's start twist (deg)")
-    starts.add_argument("--epochs", type=int, default=600)
+    starts.add_argument("--tasks", type=bounded(int, 5), default=2000)
+    starts.add_argument("--seed", type=bounded(int, 0), default=21, help="the training task stream's seed")
+    starts.add_argument("--extension", type=bounded(float, 0.0, 0.75), default=0.15,
+                        help="every link's start extension (m)")
+    starts.add_argument("--twist", type=bounded(float, 0.0, 360.0), default=0.0, help="every link's start twist (deg)")
+    starts.add_argument("--epochs", type=count, default=600)
     starts.add_argument("--reach-check", action="store_true",
                         help="also reach-check held-out tasks' refitted arms with predicted links")
     args = parser.parse_args()
-    if getattr(args, "count", 1) < 1 or getattr(args, "epochs", 1) < 1 or getattr(args, "tasks", 5) < 5:
-        parser.error("--count and --epochs must be at least 1, --tasks at least 5")
-    if not (math.isfinite(getattr(args, "extension", 0.0)) and 0 <= getattr(args, "extension", 0.0) <= 0.75
-            and math.isfinite(getattr(args, "twist", 0.0)) and 0 <= getattr(args, "twist", 0.0) <= 360):
-        parser.error("--extension must be in [0, 0.75] m and --twist in [0, 360] deg")
     try:
         {"search-arms": search_arms, "demos": demos, "greedy-fit": greedy_fit,
          "demo-starts": demo_starts}[args.command](args)

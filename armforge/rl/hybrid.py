@@ -331,7 +331,7 @@ class HybridPolicy:
         One torch thread (`single_thread`): the search asks this thousands of times per design, and torch's
         thread pool made each of these tiny products ~50x slower on a loaded 2-core machine (measured: 1 ms per
         layer with two training runs beside it)."""
-        env_state = _state_vector(self.catalog, arrangement, self.max_modules)
+        env_state = state_vector(self.catalog, arrangement, self.max_modules)
         x = self.layout.inputs(env_state, self.condition(goal))
         with torch.no_grad(), single_thread():
             q = self.q_net(x)[0].double().numpy()
@@ -354,7 +354,8 @@ class HybridPolicy:
             return greedy_rollout(policy, goal, excluded)
 
 
-def _state_vector(catalog: Catalog, arrangement: Arrangement, max_modules: int) -> np.ndarray:
+def state_vector(catalog: Catalog, arrangement: Arrangement, max_modules: int) -> np.ndarray:
+    """The goal-free state the networks read of an arrangement (modules one-hot, then slot variables)."""
     return np.concatenate([encode([s.index for s in arrangement.slots], len(catalog), max_modules),
                            encode_variables(arrangement, max_modules)])
 
