@@ -272,7 +272,8 @@ class DesignCreate(StrictModel):
                                json_schema_extra={"pattern": POLICY_REF_JSON_PATTERN},
                                description="'name' (its default alias, else its latest version), "
                                            "'name@version' or 'name:alias'; omitted: the service's DEFAULT_POLICY "
-                                           "(unset: the core's default designer, hebi-x-dqn by search)")
+                                           "(unset: the core's default designer for the task, hebi-x-hybrid by search "
+                                           "for a plain goal, hebi-x-dqn by search otherwise)")
 
     @field_validator("policy")
     @classmethod

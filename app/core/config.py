@@ -29,7 +29,8 @@ class Settings(BaseSettings):
     default_policy: str | None = Field(
         None, description="The policy a design without one uses: a registry reference ('name', 'name@version' "
                           "or 'name:alias'). Unset: the core's default designer for hebi-x "
-                          "(armforge.designers.default_designer: hebi-x-dqn, search), from the registry when "
+                          "(armforge.designers.default_designer: hebi-x-hybrid guiding the search for a plain goal, "
+                          "hebi-x-dqn for any other task), from the registry when "
                           "registered, else run by the worker from the shipped file")
 
     migrate_on_start: bool = Field(True, description="Upgrade the database to the migration head at start-up")

@@ -91,7 +91,7 @@ def submit_design(*, session: Session, celery_app: Celery, design_in: DesignCrea
     """
     task = request_task(design_in)
     begin_readonly(session)
-    version = resolve_policy(session=session, ref=design_in.policy, default_policy=default_policy)
+    version = resolve_policy(session=session, ref=design_in.policy, default_policy=default_policy, task=task)
     session.commit()
     waiting = backlog(session)
     if waiting >= max_backlog:

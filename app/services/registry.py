@@ -27,6 +27,7 @@ from app.models import (
 )
 from app.schemas import POLICY_REF_PATTERN
 from armforge.designers import DESIGN_MODES, DesignMode, default_designer
+from armforge.task import Task
 
 DEFAULT_ALIAS = "default"
 
@@ -136,10 +137,11 @@ def _alias(policy: Policy, alias: str) -> PolicyAlias | None:
     return next((a for a in policy.aliases if a.alias == alias), None)
 
 
-def core_default_policy() -> str:
-    """The registry name of the core's default designer for hebi-x (the shipped policy's file stem,
-    the name worker/register_defaults.py registers it under)."""
-    return str(default_designer("hebi-x").policy)
+def core_default_policy(task: Task | None = None) -> str:
+    """The registry name of the core's default designer for hebi-x and `task` (None: for any task; the
+    shipped policy's file stem, the name worker/register_defaults.py registers it under): hebi-x-hybrid for a
+    plain goal, hebi-x-dqn otherwise (armforge.designers.default_designer)."""
+    return str(default_designer("hebi-x", task).policy)
 
 
 class _Unresolved(Exception):
@@ -172,16 +174,16 @@ def _resolve_ref(session: Session, ref: str) -> PolicyVersion:
 
 
 def resolve_policy(*, session: Session, ref: str | None, default_policy: str | None,
-                   field: str = "policy") -> PolicyVersion | None:
+                   field: str = "policy", task: Task | None = None) -> PolicyVersion | None:
     """The version a reference names: 'name' (its default alias, else latest), 'name@v' or 'name:alias'.
 
     With no reference, the service's configured default (`Settings.default_policy`, a reference too).
-    Left unset, that is the core's default designer (`core_default_policy()`), from the registry when
-    it is registered, else None: the worker then runs the core's default designer itself. A default
+    Left unset, that is the core's default designer for `task` (`core_default_policy(task)`), from the registry
+    when it is registered, else None: the worker then runs the core's default designer itself. A default
     that was set explicitly must resolve. Raises InvalidField naming `field` when a reference does not.
     """
     if ref is None and default_policy is None:
-        ref = core_default_policy()
+        ref = core_default_policy(task)
         if session.scalar(select(Policy.id).where(Policy.name == ref)) is None:
             return None
     try:

@@ -10,17 +10,21 @@ from armforge.designers.shipped import resolve_policy, shipped_policies, shipped
 from armforge.designers.spec import (
     DEFAULT_DESIGNERS,
     DESIGN_MODES,
+    PLAIN_GOAL_DESIGNERS,
     DesignMode,
     PolicySpec,
     default_designer,
+    plain_goal,
 )
 
 __all__ = [
     "DEFAULT_DESIGNERS",
     "DESIGN_MODES",
+    "PLAIN_GOAL_DESIGNERS",
     "DesignMode",
     "PolicySpec",
     "default_designer",
+    "plain_goal",
     "resolve_policy",
     "shipped_policies",
     "shipped_policy_path",

@@ -6,7 +6,8 @@ policy's greedy rollout), then reports the reach check's evaluation of the arm: 
 measured, never the policy's own belief. The task is one goal plus its requirements (payload, safety
 factor, floor: `armforge.task.Task`); a bare goal is the one-goal task. Reaching means a pose within
 tolerance that is also feasible. If the arm does not reach, the design says so (reached false, the
-real error and the reason). With no policy, the catalog's default designer (`DEFAULT_DESIGNERS`) runs.
+real error and the reason). With no policy, the catalog's default designer for the task runs
+(`default_designer`: on hebi-x the hybrid guides the search for a plain goal, the DQN for any other task).
 
 A task may hold several goals, each with an optional tool axis or orientation, and obstacles. A policy
 conditioned on the weights and the task (a DQN artifact whose metadata lists its "inputs", issue 14) is
@@ -195,7 +196,7 @@ def design(goal: Task | Goal | Sequence[float] | Mapping[str, Any], weights: Wei
     task = Task.parse(goal)
     expected = load_catalog(catalog) if catalog is not None else None
     if policy is None:
-        policy = default_designer(None if expected is None else expected.name)
+        policy = default_designer(None if expected is None else expected.name, task)
     elif not isinstance(policy, PolicySpec):
         raise PolicyError(f"policy must be a PolicySpec(name or path, mode), got {policy!r}")
     name, path = resolve_policy(policy.policy)

@@ -12,6 +12,7 @@ from types import MappingProxyType
 from typing import Literal
 
 from armforge.errors import PolicyError
+from armforge.task import Task
 
 DesignMode = Literal["greedy", "search"]
 DESIGN_MODES: tuple[DesignMode, ...] = ("greedy", "search")
@@ -41,16 +42,36 @@ DEFAULT_DESIGNERS: Mapping[str, PolicySpec] = MappingProxyType({
     "paper-mini": PolicySpec("paper-mini-dqn"),
 })
 """The designer used when none is named, per catalog name: the shipped DQN guiding a verified search
-(docs/BENCHMARKS.md: on hebi-x it reaches far more held-out goals than the greedy rollout)."""
+(docs/BENCHMARKS.md: on hebi-x it reaches far more held-out goals than the greedy rollout); for a plain goal
+`PLAIN_GOAL_DESIGNERS` takes over."""
+
+PLAIN_GOAL_DESIGNERS: Mapping[str, PolicySpec] = MappingProxyType({
+    "hebi-x": PolicySpec("hebi-x-hybrid"),
+})
+"""The designer for a plain goal (`plain_goal`), per catalog name, where it differs from `DEFAULT_DESIGNERS`: the
+shipped hybrid guiding the same verified search. On hebi-x it finds cheaper arms than the DQN's guidance at every
+weight setting of issue 14's grid (validation, docs/BENCHMARKS.md "The hybrid as the search's guide"); it does not
+read tool axes, obstacles or payloads, and with any of them, or several goals, the DQN guides better."""
 
 DEFAULT_CATALOG = "hebi-x"
 
 
-def default_designer(catalog: str | None = None) -> PolicySpec:
-    """The default designer of a catalog (by name; None: hebi-x); PolicyError when it has none."""
+def plain_goal(task: Task) -> bool:
+    """One position goal (no tool axis, no orientation), no obstacles, no payload and the torque rating as it is
+    (safety factor 1): the tasks `PLAIN_GOAL_DESIGNERS` was measured on."""
+    return (len(task.goals) == 1 and task.position_only and not task.obstacles and task.payload_kg == 0
+            and task.safety_factor == 1)
+
+
+def default_designer(catalog: str | None = None, task: Task | None = None) -> PolicySpec:
+    """The default designer of a catalog (by name; None: hebi-x) for `task` (None: for any task): the catalog's
+    `PLAIN_GOAL_DESIGNERS` entry for a plain goal, else its `DEFAULT_DESIGNERS` entry. PolicyError when it has
+    none."""
     name = DEFAULT_CATALOG if catalog is None else catalog
     spec = DEFAULT_DESIGNERS.get(name)
     if spec is None:
         raise PolicyError(f"no default designer for catalog {name!r} (defaults exist for "
                           f"{', '.join(DEFAULT_DESIGNERS)}); name a policy file")
+    if task is not None and plain_goal(task):
+        return PLAIN_GOAL_DESIGNERS.get(name, spec)
     return spec

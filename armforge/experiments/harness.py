@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from armforge.catalog import Catalog, load_catalog
-from armforge.designers import shipped_policy_path
+from armforge.designers import PLAIN_GOAL_DESIGNERS, plain_goal, shipped_policy_path
 from armforge.designers.baselines import DEFAULT_BUDGET, genetic_algorithm, random_search
 from armforge.designers.exact_search import ExactConfig, exact_search
 from armforge.errors import ArmforgeError, ConfigError
@@ -218,7 +218,8 @@ def build_designers(catalog: Catalog, weights: Weights, budget: int, names: Sequ
             policy_path = ours_same_budget(catalog, seed=peer_seed, progress=progress)
             fns[name] = _greedy_fn(load_designer(policy_path, catalog)[0], weights)
         elif name in ("dqn", "hybrid", "policy-search"):
-            # policy-search is the shipped default designer: the DQN guiding the search (DEFAULT_DESIGNERS)
+            # policy-search is the shipped default designer (armforge.designers.default_designer): the DQN guiding
+            # the search, and for a plain goal the hybrid where the catalog has PLAIN_GOAL_DESIGNERS
             kinds = [name] if name != "policy-search" else ["dqn", "hybrid"]
             chosen = None
             for kind in kinds:
@@ -233,7 +234,10 @@ def build_designers(catalog: Catalog, weights: Weights, budget: int, names: Sequ
                 missing.setdefault(name, "no policy file " + " or ".join(
                     Path(str(policies.get(k))).name for k in kinds))  # the name: a report holds no local paths
                 continue
-            fns[name] = _greedy_fn(chosen[1], weights) if name != "policy-search" else _beam_fn(chosen[1], weights)
+            if name != "policy-search":
+                fns[name] = _greedy_fn(chosen[1], weights)
+            else:
+                fns[name] = _beam_fn(chosen[1], weights, _plain_goal_guide(catalog, policy))
     return fns, missing
 
 
@@ -276,12 +280,26 @@ def _peer_fn(peer: Any, weights: Weights) -> DesignFn:
     return run
 
 
-def _beam_fn(designer: Any, weights: Weights) -> DesignFn:
+def _plain_goal_guide(catalog: Catalog, policy: Callable[[str], Any]) -> Any:
+    """The hybrid, standing for the catalog's `PLAIN_GOAL_DESIGNERS` entry, or None (no entry, or no usable file)."""
+    if catalog.name not in PLAIN_GOAL_DESIGNERS:
+        return None
+    try:
+        return policy("hybrid")
+    except (FileNotFoundError, ArmforgeError):
+        return None
+
+
+def _beam_fn(designer: Any, weights: Weights, plain: Any = None) -> DesignFn:
+    """Policy-guided search with `designer` as the guide, or `plain` (if given) for a plain goal, as the default
+    designer chooses (`armforge.designers.default_designer`)."""
     from armforge.designers.facade import bind_designer
     from armforge.designers.policy_search import policy_search
 
     def run(goal: Task | Goal, cache: ReachCache, rng: np.random.Generator) -> tuple[Evaluation, int]:
-        bound: Any = bind_designer(designer, cache.task(goal), weights)  # as armforge.designers.facade does
+        task = cache.task(goal)
+        guide = plain if plain is not None and plain_goal(task) else designer
+        bound: Any = bind_designer(guide, task, weights)  # as armforge.designers.facade does
         result = policy_search(bound, goal, weights, cache=cache)
         return result.evaluation, result.ik_calls
     return run
@@ -488,7 +506,8 @@ reported joint angles (armforge/experiments/verify.py).
 `exact` is the proven-cheapest reaching arrangement (armforge/designers/exact_search.py; on catalogs with a continuous
 link, its topology is then refined with CMA-ES); `ga` is PyGAD's GA and `random` random search, both with
 the stated evaluation budget; `dqn`/`hybrid` are greedy rollouts of the shipped policies, `policy-search`
-the shipped DQN guiding a verified search (armforge/designers/policy_search.py). Gap: mean over goals exact reaches of
+the default designer: a verified search (armforge/designers/policy_search.py) guided by the shipped DQN, on hebi-x
+by the shipped hybrid for a plain goal (armforge.designers.default_designer). Gap: mean over goals exact reaches of
 (F_exact - F) / |F_exact|. Timings are on a shared 2-core machine."""
 
 SUITE_INTRO = f"""Written by `armforge bench designers --suite NAME --write-docs` (armforge/experiments/harness.py);

@@ -340,6 +340,23 @@ class HybridPolicy:
         values = clip_link_values(self.catalog, to_bounds(u, self.low, self.high))
         return np.where(mask, q, -np.inf), values
 
+    def q_values_batch(self, arrangements: Sequence[Arrangement], goal: Sequence[float]) -> np.ndarray:
+        """The Q-values of `q_values` for many arrangements and one goal (or the bound task), in one forward pass
+        of the Q-network and without the actor: (n, n_modules) float64, invalid modules at -inf. The search's reach
+        estimates (`armforge.designers.policy_search.predicted_reaches`) need only these; one pass instead of one
+        call per arm took the hybrid-guided search's median design from 103 to 67 ms of CPU, with the same designs
+        (docs/BENCHMARKS.md, "The hybrid as the search's guide")."""
+        if not arrangements:
+            return np.zeros((0, len(self.catalog)))
+        states = np.stack([state_vector(self.catalog, a, self.max_modules) for a in arrangements])
+        rows = len(arrangements)
+        condition = {k: np.repeat(np.asarray(v)[None], rows, axis=0) for k, v in self.condition(goal).items()}
+        with torch.no_grad(), single_thread():
+            q = self.q_net(self.layout.inputs(states, condition)).double().numpy()
+        masks = np.stack([hybrid_mask(self.catalog, [s.index for s in a.slots], self.max_modules)
+                          for a in arrangements])
+        return np.where(masks, q, -np.inf)
+
     def greedy(self, goal: Sequence[float], weights: Weights | None = None,
                excluded: Screen | None = None) -> Arrangement:
         """The arrangement built by always taking the best valid module, links shaped by the actor
@@ -512,9 +529,10 @@ def _validate(policy: HybridPolicy, env: HybridArmEnv, weights: Weights) -> list
 
 
 class Demonstrations:
-    """The catalog's default designer (`armforge.designers.facade.design`: the verified search) as a teacher:
-    `actions(goal, weights)` are the hybrid's actions (module, u in [-1, 1]^2) that build the arm it designs for
-    a goal, on the run's reach checker."""
+    """The catalog's default designer for any task (`armforge.designers.default_designer(catalog)`, on hebi-x the
+    verified search guided by hebi-x-dqn; never the hybrid guide of plain goals, which would teach a hybrid its
+    own kind) as a teacher: `actions(goal, weights)` are the hybrid's actions (module, u in [-1, 1]^2) that build
+    the arm it designs for a goal, on the run's reach checker."""
 
     def __init__(self, catalog: Catalog, checker: ReachChecker, layout: Layout) -> None:
         self.catalog, self.checker, self.layout = catalog, checker, layout
@@ -526,8 +544,10 @@ class Demonstrations:
 
     def actions(self, task: Task, weights: Weights) -> list[tuple[int, np.ndarray]]:
         from armforge.designers.facade import design  # the designers build on armforge.rl
+        from armforge.designers.spec import default_designer
 
-        made = design(task, weights, checker=self.checker, catalog=self.catalog.name)
+        made = design(task, weights, policy=default_designer(self.catalog.name), checker=self.checker,
+                      catalog=self.catalog.name)
         info = made.policy
         self.designer = {"designer": info.name, "mode": info.mode, "sha256": info.sha256}
         self.designs += 1

@@ -23,6 +23,7 @@ from app.services.registry import (
     set_alias,
 )
 from armforge.designers import default_designer
+from armforge.task import Task
 
 
 def register(settings: Settings, name: str, data: bytes, *, default: bool = False, **extra: Any) -> int:
@@ -104,10 +105,17 @@ def test_no_registered_policy_leaves_the_choice_to_the_designer(client: TestClie
     assert body["policy"] is None
 
 
-def _default_for(settings: Settings, **overrides: Any) -> dict[str, Any]:
-    """POST /designs without a policy to an app with these settings; the response body."""
+AXIS_TASK = {"task": {"goals": [{"position": [0.3, 0.2, 0.2], "tool_axis": [0, 0, -1]}]}}
+"""A request whose task is not a plain goal (armforge.designers.plain_goal): the core's default designer for it is
+hebi-x-dqn's search."""
+PLAIN = {"goal": {"position": [0.3, 0.2, 0.2]}}
+
+
+def _default_for(settings: Settings, request: dict[str, Any] | None = None, **overrides: Any) -> dict[str, Any]:
+    """POST /designs of `request` (None: AXIS_TASK) without a policy to an app with these settings; the response
+    body."""
     with TestClient(create_app(settings.model_copy(update=overrides)), raise_server_exceptions=False) as client:
-        response = client.post("/designs", json={"goal": {"position": [0.3, 0.2, 0.2]}})
+        response = client.post("/designs", json=AXIS_TASK if request is None else request)
     dispose_engines()
     body: dict[str, Any] = response.json()
     body["status_code"] = response.status_code
@@ -128,6 +136,20 @@ def test_the_default_policy_is_configuration_never_alphabetical(client: TestClie
     missing = _default_for(settings, default_policy="gone-dqn")
     assert missing["status_code"] == 422 and missing["errors"][0]["field"] == "policy"
     assert "configured default policy 'gone-dqn'" in missing["detail"]
+
+
+def test_a_plain_goal_s_default_is_the_hybrid_guide(client: TestClient, settings: Settings) -> None:
+    """Unconfigured, the default follows the core's choice per task (armforge.designers.default_designer): the
+    hybrid for a plain goal, the DQN otherwise, each from the registry when registered; a configured default is
+    used for every task."""
+    plain = PLAIN
+    register(settings, "hebi-x-dqn", b"dqn v1")
+    assert core_default_policy(Task.single((0.3, 0.2, 0.2))) == "hebi-x-hybrid"
+    assert _default_for(settings, plain)["policy"] is None  # the hybrid is not registered: the worker runs it
+    register(settings, "hebi-x-hybrid", b"hybrid v1")
+    assert _default_for(settings, plain)["policy"] == {"name": "hebi-x-hybrid", "version": 1}
+    assert _default_for(settings)["policy"] == {"name": "hebi-x-dqn", "version": 1}
+    assert _default_for(settings, plain, default_policy="hebi-x-dqn")["policy"] == {"name": "hebi-x-dqn", "version": 1}
 
 
 def test_a_version_keeps_the_designer_mode_it_was_registered_with(client: TestClient, settings: Settings) -> None:

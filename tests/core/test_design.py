@@ -14,8 +14,10 @@ from armforge.arrangement import Arrangement
 from armforge.catalog import load_catalog
 from armforge.designers import (
     DEFAULT_DESIGNERS,
+    PLAIN_GOAL_DESIGNERS,
     PolicySpec,
     default_designer,
+    plain_goal,
     resolve_policy,
     shipped_policies,
     shipped_policy_path,
@@ -23,10 +25,12 @@ from armforge.designers import (
 from armforge.designers import facade as design_module
 from armforge.designers.facade import design, register_policy_type
 from armforge.errors import GoalError, PolicyError
+from armforge.goal import Goal
 from armforge.kinematics import end_effector_position
 from armforge.objective import Weights
 from armforge.reach import ReachChecker
 from armforge.rl.dqn import train_dqn
+from armforge.task import Task
 from armforge.urdf import joint_names
 
 GOAL = [0.3, 0.2, 0.25]
@@ -78,6 +82,26 @@ def test_every_catalog_default_designer_is_shipped_and_searches() -> None:
         assert spec.mode == "search" and spec.policy in shipped_policies(), catalog
         assert shipped_policy_path(str(spec.policy)).is_file()
     assert default_designer() == DEFAULT_DESIGNERS["hebi-x"]
+    for catalog, spec in PLAIN_GOAL_DESIGNERS.items():
+        assert catalog in DEFAULT_DESIGNERS and spec.mode == "search" and spec.policy in shipped_policies()
+
+
+def test_the_default_designer_chooses_its_guide_by_the_task() -> None:
+    """The hybrid guides the search for a plain goal on hebi-x (where it was measured to beat the DQN), the DQN for
+    every other task; a catalog without a plain-goal entry keeps its one default."""
+    plain = Task.single((0.3, 0.2, 0.2))
+    others = [Task.single(Goal((0.3, 0.2, 0.2), tool_axis=(0, 0, -1))),
+              Task.single((0.3, 0.2, 0.2), payload_kg=0.5),
+              Task.single((0.3, 0.2, 0.2), safety_factor=1.5),
+              Task.parse({"goals": [{"position": [0.3, 0.2, 0.2]}, {"position": [0.2, -0.2, 0.3]}]}),
+              Task.parse({"goals": [{"position": [0.3, 0.2, 0.2]}],
+                          "obstacles": [{"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.05}}]})]
+    assert plain_goal(plain) and not any(plain_goal(t) for t in others)
+    assert default_designer("hebi-x", plain) == PolicySpec("hebi-x-hybrid") == PLAIN_GOAL_DESIGNERS["hebi-x"]
+    assert all(default_designer("hebi-x", t) == DEFAULT_DESIGNERS["hebi-x"] for t in others)
+    assert default_designer("paper-mini", plain) == DEFAULT_DESIGNERS["paper-mini"]
+    assert design(plain).policy.name == "hebi-x-hybrid"
+    assert design(others[1]).policy.name == "hebi-x-dqn"
 
 
 def test_default_designer_reaches_checked_by_numpy_kinematics() -> None:
@@ -85,7 +109,7 @@ def test_default_designer_reaches_checked_by_numpy_kinematics() -> None:
     # not the PyBullet path the designer verified with.
     for goal in REACHABLE_GOALS_M:
         data = design(goal).to_json()
-        assert data["policy"]["name"] == "hebi-x-dqn" and data["policy"]["mode"] == "search"
+        assert data["policy"]["name"] == "hebi-x-hybrid" and data["policy"]["mode"] == "search"  # a plain goal
         assert data["arrangement"]["catalog"] == "hebi-x"
         assert data["reached"], (goal, data["position_error_m"])
         arm = Arrangement.from_json(load_catalog("hebi-x"), data["arrangement"])
@@ -93,8 +117,11 @@ def test_default_designer_reaches_checked_by_numpy_kinematics() -> None:
         tip = end_effector_position(arm, angles)
         assert float(np.linalg.norm(tip - np.array(goal))) < data["tolerance_m"], goal
         assert tip == pytest.approx(data["end_effector_m"], abs=1e-6)
-    assert "armforge train dqn" in (data["policy"]["command"] or "")
-    assert data["policy"]["reads_weights"] is True  # the conditioned DQN designs for the user's weights
+    assert "armforge train hybrid" in (data["policy"]["command"] or "")
+    assert data["policy"]["reads_weights"] is False  # the hybrid guide is weight-blind; the search is not
+    axis = design(Goal(REACHABLE_GOALS_M[0], tool_axis=(1, 0, 0))).to_json()
+    assert axis["policy"]["name"] == "hebi-x-dqn" and "armforge train dqn" in (axis["policy"]["command"] or "")
+    assert axis["policy"]["reads_weights"] is True  # the conditioned DQN designs for the user's weights
 
 
 def test_a_design_says_when_its_policy_ignores_the_weights() -> None:

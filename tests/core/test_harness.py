@@ -13,6 +13,8 @@ from armforge.commands.cli import main
 from armforge.errors import ConfigError
 from armforge.experiments.harness import (
     Outcome,
+    build_designers,
+    default_policy_paths,
     gap_to_exact,
     parse_designers,
     run_benchmark,
@@ -196,3 +198,27 @@ def test_a_bad_suite_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "designers", "--suite", "nope", "--goals", "1", "--designers", "random"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--suite must be one of tool-down, pick-place, obstacle" in err[0]
+
+
+def test_policy_search_guides_as_the_default_designer_does(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The bench's policy-search row is the default designer: on hebi-x the hybrid guides the search for a plain
+    goal, the DQN for any other task (armforge.designers.default_designer)."""
+    import armforge.designers.policy_search as search
+    from armforge.catalog import load_catalog
+    from armforge.goal import Goal
+    from armforge.reach import ReachCache
+    from armforge.rl.dqn import BoundDQNPolicy
+    from armforge.rl.hybrid import HybridPolicy
+    from armforge.task import Task
+
+    guides: list[type] = []
+    real = search.policy_search
+    monkeypatch.setattr(search, "policy_search", lambda guide, *a, **k: (guides.append(type(guide)), real(guide, *a,
+                                                                                                       **k))[1])
+    catalog = load_catalog("hebi-x")
+    fns, missing = build_designers(catalog, Weights(), 20, ["policy-search"], default_policy_paths(catalog))
+    assert not missing
+    cache = ReachCache(rng=np.random.default_rng(0))
+    fns["policy-search"](Goal((0.3, 0.2, 0.2)), cache, np.random.default_rng(0))
+    fns["policy-search"](Task.single(Goal((0.3, 0.2, 0.2), tool_axis=(0, 0, -1))), cache, np.random.default_rng(0))
+    assert guides == [HybridPolicy, BoundDQNPolicy]

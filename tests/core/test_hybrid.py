@@ -214,8 +214,13 @@ def test_a_hybrid_conditioned_on_tasks_reads_the_whole_task_in_any_goal_order(tm
     q_first, _ = policy.q_values(empty, [0.3, 0.1, 0.2])  # unbound: the one-goal task at the goal named
     assert not np.allclose(q_first[np.isfinite(q_first)], q[np.isfinite(q)], atol=1e-5)
 
-    made = design(two, policy=PolicySpec(result.policy_path, "greedy"))
     bound = policy.conditioned_on(task, Weights())
+    arm = bound.greedy([9.0, 9.0, 9.0])
+    prefixes = [Arrangement(policy.catalog, arm.slots[:k]) for k in range(len(arm.slots))]
+    for row, prefix in zip(bound.q_values_batch(prefixes, [9.0, 9.0, 9.0]), prefixes, strict=True):
+        assert row == pytest.approx(bound.q_values(prefix, [9.0, 9.0, 9.0])[0], abs=1e-5)  # the bound task's
+
+    made = design(two, policy=PolicySpec(result.policy_path, "greedy"))
     # one rollout for the whole task (whichever goal the greedy mode names), screened as the greedy mode screens
     assert made.evaluation.arrangement.slots == bound.greedy([9.0, 9.0, 9.0], excluded=greedy_screen(bound, task)).slots
     assert len(made.to_json()["goals"]) == 2
@@ -259,11 +264,13 @@ def test_the_hybrid_environment_conditioned_on_tasks_rewards_the_share_of_goals_
 
 
 def test_demonstrations_play_the_default_designer_s_arm_for_the_episode_s_goal(tmp_path: Path) -> None:
-    """With demo_share 1 every episode after the random ones builds the arm the default designer (the verified
-    search) designs for its goal, links as fitted; the artifact records which designer taught it."""
+    """With demo_share 1 every episode after the random ones builds the arm the default designer for any task (the
+    verified search guided by hebi-x-dqn, never the hybrid guide of plain goals) designs for its goal, links as
+    fitted; the artifact records which designer taught it."""
     import json
 
-    from armforge.designers.facade import design as default_design
+    from armforge.designers import default_designer
+    from armforge.designers.facade import design
 
     result = train("hybrid", catalog="hebi-x", episodes=4, seed=0, out_dir=tmp_path,
                    hyperparameters={**TINY, "random_episodes": 2, "demo_share": 1.0})
@@ -271,7 +278,7 @@ def test_demonstrations_play_the_default_designer_s_arm_for_the_episode_s_goal(t
     assert meta["demonstrations"]["designer"] == "hebi-x-dqn" and meta["demonstrations"]["designs"] == 2
     episodes = [json.loads(x) for x in result.metrics_path.read_text().splitlines() if '"return"' in x]
     for e in episodes[2:]:
-        taught = default_design(e["goal_m"]).evaluation.arrangement
+        taught = design(e["goal_m"], policy=default_designer("hebi-x")).evaluation.arrangement
         # a link preset is played as the continuous link at the preset's values
         assert [m["name"] for m in e["arrangement"]] == [
             "X5-link" if m.group == "link" else m.name for m in taught.modules]
@@ -450,3 +457,24 @@ def test_q_values_run_on_one_torch_thread_and_leave_the_setting_alone(tmp_path: 
         assert seen == [1] and torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+def test_batched_q_values_are_the_single_calls_and_the_search_s_reach_estimates_use_them() -> None:
+    """`q_values_batch` (one forward pass, what policy_search's reach estimates use) gives each arm's `q_values`,
+    invalid modules at -inf, to float32 rounding; an empty batch is empty."""
+    from armforge.arrangement import Arrangement
+    from armforge.designers import shipped_policy_path
+    from armforge.designers.policy_search import predicted_reach, predicted_reaches
+
+    policy = HybridPolicy.from_artifact(load_policy(shipped_policy_path("hebi-x-hybrid")))
+    finished = [policy.greedy(goal) for goal in ((0.3, 0.2, 0.2), (-0.1, 0.4, 0.3), (0.05, -0.2, 0.5))]
+    prefixes = [Arrangement(policy.catalog, arm.slots[:k]) for arm in finished for k in range(len(arm.slots))]
+    batch = policy.q_values_batch(prefixes, GOAL)
+    assert batch.shape == (len(prefixes), len(policy.catalog))
+    for row, prefix in zip(batch, prefixes, strict=True):
+        single, _ = policy.q_values(prefix, GOAL)
+        assert np.array_equal(np.isinf(row), np.isinf(single))
+        assert row[np.isfinite(row)] == pytest.approx(single[np.isfinite(single)], abs=1e-5)
+    assert predicted_reaches(policy, finished, list(GOAL)) == pytest.approx(
+        [predicted_reach(policy, arm, list(GOAL)) for arm in finished], abs=1e-5)
+    assert policy.q_values_batch([], GOAL).shape == (0, len(policy.catalog))

@@ -300,13 +300,15 @@ def test_the_version_s_designer_mode_decides_how_the_worker_designs(settings: Se
 
 def test_without_a_version_the_worker_runs_the_core_default_designer(settings: Settings) -> None:
     from armforge.designers import default_designer
+    from armforge.task import Task
 
     design_id = queue_design(settings, None)
     assert run_design(settings, design_id) == "succeeded"
     result = load(settings, Design, design_id).result
     assert result is not None
-    core = default_designer()
-    assert (result["policy"]["name"], result["policy"]["mode"]) == (core.policy, core.mode) == ("hebi-x-dqn", "search")
+    core = default_designer("hebi-x", Task.single((0.3, 0.2, 0.2)))  # a plain goal: the hybrid guides the search
+    assert (result["policy"]["name"], result["policy"]["mode"]) == (core.policy, core.mode) == ("hebi-x-hybrid",
+                                                                                                "search")
     assert result["policy_used"] == result["policy"]
 
 
