@@ -23,6 +23,7 @@ from armforge.designers.facade import design
 from armforge.errors import GoalError
 from armforge.goal import Goal
 from armforge.objective import Weights
+from armforge.task import Task
 
 SEARCH_SUFFIX = "+search"
 """`--policy NAME+search` asks for policy-guided search; a plain `--policy NAME` (or path) for the greedy
@@ -38,9 +39,11 @@ def add_parser(sub: Any) -> None:
                        "a suite from `armforge tasks generate`; one JSON line per task")
     p.add_argument("--policy", default=None, metavar="PATH|NAME[+search]", help="policy file or shipped name, "
                    "greedy rollout; add +search for policy-guided search (default: the catalog's default "
-                   "designer, its shipped DQN with search)")
+                   "designer, a shipped policy guiding the search: on hebi-x the hybrid for a plain goal, the DQN "
+                   "for any other task)")
     p.add_argument("--greedy", action="store_true", help="the policy's greedy rollout alone, whatever the mode "
-                   "--policy names (without --policy: the default designer's policy): one rollout, no search, skipping "
+                   "--policy names (without --policy: the policy of the default designer for each task): one "
+                   "rollout, no search, skipping "
                    "modules after which a sound bound proves the goals out of reach; a policy conditioned on "
                    "the weights and the task rolls out for the given ones")
     p.add_argument("--catalog", default=None, help="catalog the policy must be trained for (name or path)")
@@ -58,18 +61,19 @@ def parse_policy(text: str | None) -> PolicySpec | None:
     return PolicySpec(text, "greedy")
 
 
-def greedy_spec(policy: PolicySpec | None, catalog: str | None) -> PolicySpec:
-    """`--greedy`: the named policy (or the catalog's default designer's) in greedy mode."""
+def greedy_spec(policy: PolicySpec | None, catalog: str | None, task: Task | None = None) -> PolicySpec:
+    """`--greedy`: the named policy (or the policy of the catalog's default designer for `task`) in greedy mode."""
     if policy is None:
-        policy = default_designer(None if catalog is None else load_catalog(catalog).name)
+        policy = default_designer(catalog, task)
     return PolicySpec(policy.policy, "greedy")
 
 
 def run(args: argparse.Namespace) -> int:
     weights = Weights(joints=args.w_joints, mass=args.w_mass)
     policy = parse_policy(args.policy)
+    catalog = None if args.catalog is None else load_catalog(args.catalog).name
     if args.greedy:
-        policy = greedy_spec(policy, args.catalog)
+        policy = greedy_spec(policy, catalog)  # refuses a catalog without a default designer before any design
     if args.task is not None:
         refuse_task_options(args)
         tasks = read_tasks(args.task)
@@ -77,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
         goals = [Goal.parse(args.goal)] if args.goal is not None else _read_goals(args.goals)
         tasks = [task_from_args(args, goal) for goal in goals]  # every option checked before the first design
     for task in tasks:
-        print_json(design(task, weights, policy=policy, catalog=args.catalog).to_json())
+        spec = greedy_spec(parse_policy(args.policy), catalog, task) if args.greedy else policy
+        print_json(design(task, weights, policy=spec, catalog=args.catalog).to_json())
     return 0
 
 

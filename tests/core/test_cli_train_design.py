@@ -78,6 +78,19 @@ def test_policy_spellings_name_the_mode(capsys: pytest.CaptureFixture[str]) -> N
     assert (default["name"], default["mode"]) == ("paper-mini-dqn", "search")
 
 
+def test_the_default_designer_and_its_greedy_rollout_follow_the_task(tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """On hebi-x the default designer's guide is the hybrid for a plain goal and the DQN for any other task; without
+    --policy, --greedy rolls out the policy the default designer would use for each task of a file."""
+    tasks = tmp_path / "tasks.json"
+    tasks.write_text(json.dumps([{"goals": [{"position": [0.3, 0.2, 0.2]}]},
+                                 {"goals": [{"position": [0.3, 0.2, 0.2], "tool_axis": [0, 0, -1]}]}]))
+    for extra, mode in (([], "search"), (["--greedy"], "greedy")):
+        assert main(["design", "--task", str(tasks), *extra]) == 0
+        used = [json.loads(line)["policy"] for line in capsys.readouterr().out.strip().splitlines()]
+        assert [(p["name"], p["mode"]) for p in used] == [("hebi-x-hybrid", mode), ("hebi-x-dqn", mode)]
+
+
 BAD_DESIGN = [
     (["--goal", "nan", "0", "0"], "not a finite number"),
     (["--goal", "9", "0", "0"], "workspace bound"),
