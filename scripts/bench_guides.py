@@ -6,7 +6,8 @@
 
 Each goal (the first --goals of the stream after --skip, as one-goal tasks with the payload) or suite task
 (`armforge tasks generate`'s, on the stream's seed) is designed by `armforge.designers.facade.design` in search
-mode with each guide in turn, so both see the same goals on the same warm process. Each met design is checked
+mode with each guide in turn, so both see the same goals on the same warm process (which goes first alternates
+from goal to goal: the second design of a goal is the cheaper one, by ~10 % of its CPU). Each met design is checked
 again by yourdfpy's forward kinematics over its URDF (`armforge.experiments.verify.task_verified`), not the
 reach check's PyBullet path. The difference of mean F (second guide minus first) carries a percentile-bootstrap
 95 % interval over the goals (2,000 resamples, seed 0). Use `validation` to choose (this is how the default
@@ -74,8 +75,9 @@ def main() -> None:
     objective: list[list[float]] = [[], []]
     met, verified = [0, 0], [0, 0]
     cpu: list[list[float]] = [[], []]
-    for task in tasks:
-        for i, spec in enumerate(specs):
+    for n, task in enumerate(tasks):
+        for i in (0, 1) if n % 2 == 0 else (1, 0):  # alternated: the second design of a goal runs on warmer caches
+            spec = specs[i]
             start = time.process_time()
             made = design(task, weights, policy=spec)
             cpu[i].append(time.process_time() - start)

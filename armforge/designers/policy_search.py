@@ -74,7 +74,7 @@ from armforge.objective import DEFAULT_WEIGHTS, Weights, objective
 from armforge.reach import Evaluation, ReachCache, ReachResult, evaluate, rating_nm, reach_excluded
 from armforge.reach.blas import one_thread
 from armforge.reach.task_result import TaskReach
-from armforge.rl.rollout import QPolicy, greedy_rollout, q_and_link
+from armforge.rl.rollout import QPolicy, greedy_rollout, q_and_link, q_and_links
 from armforge.task import Task
 
 
@@ -221,8 +221,7 @@ def beam_candidates(policy: Any, goal: list[float], weights: Weights, width: int
     candidates: dict[tuple[Slot, ...], tuple[float, Arrangement]] = {}
     for _ in range(max_modules):
         children: list[tuple[float, Arrangement]] = []
-        for _, prefix in beam:
-            q, link = q_and_link(policy, prefix, goal)
+        for (_, prefix), (q, link) in zip(beam, q_and_links(policy, [p for _, p in beam], goal), strict=True):
             prefix_cost = weights.cost(prefix)
             for k in np.argsort(-q)[:width]:
                 if not np.isfinite(q[k]):

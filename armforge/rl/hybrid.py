@@ -340,6 +340,29 @@ class HybridPolicy:
         values = clip_link_values(self.catalog, to_bounds(u, self.low, self.high))
         return np.where(mask, q, -np.inf), values
 
+    def q_and_links_batch(self, arrangements: Sequence[Arrangement],
+                          goal: Sequence[float]) -> tuple[np.ndarray, list[tuple[float, float]]]:
+        """`q_values` of many arrangements and one goal (or the bound task) in one forward pass of each network:
+        (Q-values (n, n_modules) float64 with invalid modules at -inf, the link the actor picks for each). The
+        search's beam asks this once per depth instead of once per prefix (docs/BENCHMARKS.md)."""
+        if not arrangements:
+            return np.zeros((0, len(self.catalog))), []
+        x = self._batch_inputs(arrangements, goal)
+        with torch.no_grad(), single_thread():
+            q = self.q_net(x).double().numpy()
+            u = self.actor.greedy(x).double().numpy()
+        links = [clip_link_values(self.catalog, to_bounds(row, self.low, self.high)) for row in u]
+        return np.where(self._masks(arrangements), q, -np.inf), links
+
+    def _batch_inputs(self, arrangements: Sequence[Arrangement], goal: Sequence[float]) -> Inputs:
+        states = np.stack([state_vector(self.catalog, a, self.max_modules) for a in arrangements])
+        rows = len(arrangements)
+        condition = {k: np.repeat(np.asarray(v)[None], rows, axis=0) for k, v in self.condition(goal).items()}
+        return self.layout.inputs(states, condition)
+
+    def _masks(self, arrangements: Sequence[Arrangement]) -> np.ndarray:
+        return np.stack([hybrid_mask(self.catalog, [s.index for s in a.slots], self.max_modules) for a in arrangements])
+
     def q_values_batch(self, arrangements: Sequence[Arrangement], goal: Sequence[float]) -> np.ndarray:
         """The Q-values of `q_values` for many arrangements and one goal (or the bound task), in one forward pass
         of the Q-network and without the actor: (n, n_modules) float64, invalid modules at -inf. The search's reach
@@ -348,14 +371,9 @@ class HybridPolicy:
         (docs/BENCHMARKS.md, "The hybrid as the search's guide")."""
         if not arrangements:
             return np.zeros((0, len(self.catalog)))
-        states = np.stack([state_vector(self.catalog, a, self.max_modules) for a in arrangements])
-        rows = len(arrangements)
-        condition = {k: np.repeat(np.asarray(v)[None], rows, axis=0) for k, v in self.condition(goal).items()}
         with torch.no_grad(), single_thread():
-            q = self.q_net(self.layout.inputs(states, condition)).double().numpy()
-        masks = np.stack([hybrid_mask(self.catalog, [s.index for s in a.slots], self.max_modules)
-                          for a in arrangements])
-        return np.where(masks, q, -np.inf)
+            q = self.q_net(self._batch_inputs(arrangements, goal)).double().numpy()
+        return np.where(self._masks(arrangements), q, -np.inf)
 
     def greedy(self, goal: Sequence[float], weights: Weights | None = None,
                excluded: Screen | None = None) -> Arrangement:

@@ -44,6 +44,17 @@ def q_and_link(policy: QPolicy, arrangement: Arrangement,
     return np.asarray(out, dtype=float), ()
 
 
+def q_and_links(policy: QPolicy, arrangements: Sequence[Arrangement],
+                goal: Sequence[float]) -> list[tuple[np.ndarray, tuple[float, ...]]]:
+    """`q_and_link` of each arrangement: one batched forward pass where the policy has `q_and_links_batch` (the
+    hybrid), one call per arrangement otherwise."""
+    batch = getattr(policy, "q_and_links_batch", None)
+    if batch is None or not arrangements:
+        return [q_and_link(policy, a, goal) for a in arrangements]
+    q, links = batch(arrangements, goal)
+    return [(np.asarray(row, dtype=float), tuple(float(v) for v in link)) for row, link in zip(q, links, strict=True)]
+
+
 def greedy_rollout(policy: QPolicy, goal: Sequence[float],
                    excluded: Screen | None = None) -> Arrangement:
     """The arrangement built by always taking the highest Q-value; it stops at an end-effector, or

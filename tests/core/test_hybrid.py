@@ -460,11 +460,13 @@ def test_q_values_run_on_one_torch_thread_and_leave_the_setting_alone(tmp_path: 
 
 
 def test_batched_q_values_are_the_single_calls_and_the_search_s_reach_estimates_use_them() -> None:
-    """`q_values_batch` (one forward pass, what policy_search's reach estimates use) gives each arm's `q_values`,
-    invalid modules at -inf, to float32 rounding; an empty batch is empty."""
+    """`q_values_batch` (one forward pass, what policy_search's reach estimates use) and `q_and_links_batch` (what
+    its beam uses) give each arm's `q_values`, invalid modules at -inf, to float32 rounding; an empty batch is
+    empty."""
     from armforge.arrangement import Arrangement
     from armforge.designers import shipped_policy_path
     from armforge.designers.policy_search import predicted_reach, predicted_reaches
+    from armforge.rl.rollout import q_and_links
 
     policy = HybridPolicy.from_artifact(load_policy(shipped_policy_path("hebi-x-hybrid")))
     finished = [policy.greedy(goal) for goal in ((0.3, 0.2, 0.2), (-0.1, 0.4, 0.3), (0.05, -0.2, 0.5))]
@@ -478,3 +480,9 @@ def test_batched_q_values_are_the_single_calls_and_the_search_s_reach_estimates_
     assert predicted_reaches(policy, finished, list(GOAL)) == pytest.approx(
         [predicted_reach(policy, arm, list(GOAL)) for arm in finished], abs=1e-5)
     assert policy.q_values_batch([], GOAL).shape == (0, len(policy.catalog))
+    # the beam's batched Q-values and links (armforge.rl.rollout.q_and_links) are the single calls' too
+    for (q, link), prefix in zip(q_and_links(policy, prefixes, GOAL), prefixes, strict=True):
+        single, single_link = policy.q_values(prefix, GOAL)
+        assert q[np.isfinite(q)] == pytest.approx(single[np.isfinite(single)], abs=1e-5)
+        assert np.array_equal(np.isinf(q), np.isinf(single)) and link == pytest.approx(single_link, abs=1e-5)
+    assert q_and_links(policy, [], GOAL) == []
