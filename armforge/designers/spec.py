@@ -57,10 +57,9 @@ DEFAULT_CATALOG = "hebi-x"
 
 
 def plain_goal(task: Task) -> bool:
-    """One position goal (no tool axis, no orientation), no obstacles, no payload and the torque rating as it is
-    (safety factor 1): the tasks `PLAIN_GOAL_DESIGNERS` was measured on."""
-    return (len(task.goals) == 1 and task.position_only and not task.obstacles and task.payload_kg == 0
-            and task.safety_factor == 1)
+    """One position goal (no tool axis, no orientation), no obstacles and no payload (any safety factor): where
+    `PLAIN_GOAL_DESIGNERS` was measured to beat the default guide."""
+    return len(task.goals) == 1 and task.position_only and not task.obstacles and task.payload_kg == 0
 
 
 def default_designer(catalog: str | None = None, task: Task | None = None) -> PolicySpec:

@@ -90,9 +90,9 @@ def test_the_default_designer_chooses_its_guide_by_the_task() -> None:
     """The hybrid guides the search for a plain goal on hebi-x (where it was measured to beat the DQN), the DQN for
     every other task; a catalog without a plain-goal entry keeps its one default."""
     plain = Task.single((0.3, 0.2, 0.2))
+    assert plain_goal(Task.single((0.3, 0.2, 0.2), safety_factor=2.0))  # the hybrid won at safety factors 1-10 too
     others = [Task.single(Goal((0.3, 0.2, 0.2), tool_axis=(0, 0, -1))),
               Task.single((0.3, 0.2, 0.2), payload_kg=0.5),
-              Task.single((0.3, 0.2, 0.2), safety_factor=1.5),
               Task.parse({"goals": [{"position": [0.3, 0.2, 0.2]}, {"position": [0.2, -0.2, 0.3]}]}),
               Task.parse({"goals": [{"position": [0.3, 0.2, 0.2]}],
                           "obstacles": [{"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.05}}]})]
