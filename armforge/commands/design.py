@@ -71,9 +71,9 @@ def greedy_spec(policy: PolicySpec | None, catalog: str | None, task: Task | Non
 def run(args: argparse.Namespace) -> int:
     weights = Weights(joints=args.w_joints, mass=args.w_mass)
     policy = parse_policy(args.policy)
-    catalog = None if args.catalog is None else load_catalog(args.catalog).name
+    catalog = load_catalog(args.catalog).name if args.greedy and args.catalog is not None else None
     if args.greedy:
-        policy = greedy_spec(policy, catalog)  # refuses a catalog without a default designer before any design
+        greedy_spec(policy, catalog)  # refuses a catalog without a default designer before any design
     if args.task is not None:
         refuse_task_options(args)
         tasks = read_tasks(args.task)
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
         goals = [Goal.parse(args.goal)] if args.goal is not None else _read_goals(args.goals)
         tasks = [task_from_args(args, goal) for goal in goals]  # every option checked before the first design
     for task in tasks:
-        spec = greedy_spec(parse_policy(args.policy), catalog, task) if args.greedy else policy
+        spec = greedy_spec(policy, catalog, task) if args.greedy else policy
         print_json(design(task, weights, policy=spec, catalog=args.catalog).to_json())
     return 0
 

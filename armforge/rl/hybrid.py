@@ -331,20 +331,14 @@ class HybridPolicy:
         One torch thread (`single_thread`): the search asks this thousands of times per design, and torch's
         thread pool made each of these tiny products ~50x slower on a loaded 2-core machine (measured: 1 ms per
         layer with two training runs beside it)."""
-        env_state = state_vector(self.catalog, arrangement, self.max_modules)
-        x = self.layout.inputs(env_state, self.condition(goal))
-        with torch.no_grad(), single_thread():
-            q = self.q_net(x)[0].double().numpy()
-            u = self.actor.greedy(x)[0].double().numpy()
-        mask = hybrid_mask(self.catalog, [s.index for s in arrangement.slots], self.max_modules)
-        values = clip_link_values(self.catalog, to_bounds(u, self.low, self.high))
-        return np.where(mask, q, -np.inf), values
+        q, links = self.q_and_links_batch([arrangement], goal)
+        return q[0], links[0]
 
     def q_and_links_batch(self, arrangements: Sequence[Arrangement],
                           goal: Sequence[float]) -> tuple[np.ndarray, list[tuple[float, float]]]:
-        """`q_values` of many arrangements and one goal (or the bound task) in one forward pass of each network:
-        (Q-values (n, n_modules) float64 with invalid modules at -inf, the link the actor picks for each). The
-        search's beam asks this once per depth instead of once per prefix (docs/BENCHMARKS.md)."""
+        """`q_values` of many arrangements and one goal (or the bound task) in one forward pass of each network, on one
+        torch thread: (Q-values (n, n_modules) float64 with invalid modules at -inf, the link the actor picks for
+        each). The search's beam asks this once per depth instead of once per prefix (docs/BENCHMARKS.md)."""
         if not arrangements:
             return np.zeros((0, len(self.catalog))), []
         x = self._batch_inputs(arrangements, goal)
