@@ -36,6 +36,7 @@ per (peer, catalog checksum, episodes, seed). sb3 is imported only when a peer i
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -516,15 +517,19 @@ def _percent(value: Any) -> str:
 
 def same_budget_dir(catalog: Catalog, episodes: int = PEER_EPISODES, seed: int = PEER_SEED,
                     cache_dir: Path = PEER_CACHE) -> Path:
-    """The run directory `ours_same_budget` trains into (its policy.pt, metrics and checkpoint)."""
-    return cache_dir / f"{catalog.name}-dqn-{catalog.sha256[:12]}-{episodes}ep-seed{seed}"
+    """The run directory `ours_same_budget` trains into (its policy.pt, metrics and checkpoint), named also by
+    the DQN's default hyperparameters, so that a change of them trains it again."""
+    from armforge.rl.configs import DQNConfig
+
+    defaults = hashlib.sha256(json.dumps(asdict(DQNConfig()), sort_keys=True).encode()).hexdigest()[:8]
+    return cache_dir / f"{catalog.name}-dqn-{catalog.sha256[:12]}-{defaults}-{episodes}ep-seed{seed}"
 
 
 def ours_same_budget(catalog: str | Catalog = "hebi-x", *, episodes: int = PEER_EPISODES, seed: int = PEER_SEED,
                      cache_dir: Path = PEER_CACHE, progress: Callable[[str], None] | None = None) -> Path:
     """The policy file of our DQN at the peers' budget: `armforge train dqn --catalog NAME --episodes 3500
     --seed 0` (default weights and hyperparameters), trained on first use and cached beside the peers
-    (delete the directory to retrain it with newer code)."""
+    (its directory is named by the default hyperparameters; delete it to retrain with other code)."""
     from armforge.rl.artifacts import POLICY_NAME
     from armforge.rl.dqn import train_dqn
 

@@ -227,10 +227,12 @@ class _DQNFields:
     """Discount; episodes are at most max_modules steps, so the paper uses 1."""
     learning_starts: Annotated[int, at_least(1)] = 256
     """Transitions stored before the first gradient step."""
-    train_every: Annotated[int, at_least(1)] = 2
-    """Environment steps between gradient steps."""
-    target_update_every: Annotated[int, at_least(1)] = 200
-    """Gradient steps between hard copies of the online net into the target net."""
+    train_every: Annotated[int, at_least(1)] = 4
+    """Environment steps between gradient steps (2 in the runs of the shipped DQN files; docs/BENCHMARKS.md,
+    "Training throughput")."""
+    target_update_every: Annotated[int, at_least(1)] = 100
+    """Gradient steps between hard copies of the online net into the target net (200 in the shipped DQN
+    files' runs: the same 400 environment steps between copies)."""
     max_grad_norm: Annotated[float, positive()] = 10.0
     """Gradient-norm clip."""
     temperature_start: Annotated[float, positive()] = 0.5
@@ -257,6 +259,14 @@ class _DQNFields:
     """Random IK restarts per reach check during training (6 = the check designs are verified with)."""
     ik_rounds: Annotated[int, IK_ROUNDS] = 6
     """IK + reset rounds per start during training."""
+    ik_pose_restarts: Annotated[int, IK_RESTARTS] = 4
+    """Random IK restarts per reach check of a goal with a tool axis during training (10 = the check designs
+    are verified with, and the shipped DQN files' runs)."""
+    overlap_checks: bool = True
+    """An environment whose action finishes its arm waits one vector step for that arm's reach check, which
+    runs (in the reach process) beside the next vector step's gradient steps and actions; its episode enters
+    the replay one vector step later. False (the shipped DQN files' runs): every environment steps at once, each waiting
+    for its check."""
     goal_m: Annotated[tuple[float, ...], Bounds(-GOAL_BOUND_M, GOAL_BOUND_M, lengths=(0, 3))] = ()
     """A fixed training goal (x, y, z) in m (every task that one position); empty: the task mix below."""
     hindsight_weights: Annotated[int, between(0, 8)] = 0

@@ -521,6 +521,10 @@ def hindsight(episode: Episode, env: Any, her: bool, extra_weights: Sequence[Wei
     return out
 
 
+BEFORE_FIELDS: dict[str, Any] = {"ik_pose_restarts": 10, "overlap_checks": False}
+"""What a run did before these fields were added (a checkpoint without them was written that way)."""
+
+
 def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
               hyperparameters: dict[str, Any] | None, out_dir: Path, callback: Callback | None = None,
               resume: bool = False, command: str | None = None) -> TrainResult:
@@ -531,7 +535,7 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     reach = reach_source(cat, ik_rounds=config.ik_rounds, ik_restarts=config.ik_restarts,
-                         tolerance_m=config.tolerance_m)
+                         ik_pose_restarts=config.ik_pose_restarts, tolerance_m=config.tolerance_m)
     try:  # the reach process never outlives the run (an error, a stop)
         return _Run(config, cat, reach, rng, seed, weights, out_dir, resume=resume).train(episodes, callback, command)
     finally:
@@ -566,6 +570,7 @@ class _Run:
                                                                      out_dir / METRICS_NAME, out_dir / POLICY_NAME)
         self.finished, self.total_steps = 0, 0
         self.pending: list[Episode] = []  # episodes the last vector step ended, not yet recorded
+        self.waiting: list[tuple[int, int]] = []  # (environment, action) whose arm's check runs (overlap_checks)
         self.validation: list[dict[str, Any]] | None = None
         self.shortlist = Shortlist(config.select_shortlist, selection_key)
         """With select_goals: the best greedy scores so far, their episodes and copies of the net's state."""
@@ -578,8 +583,8 @@ class _Run:
         """Continue from the run's checkpoint, which this run's settings must have written."""
         state = load_checkpoint(self.checkpoint_path)
         saved = _saved_config(state)
-        if isinstance(saved, dict):  # a field added since was off (its default) in the run that wrote it
-            saved = _config_json(DQNConfig()) | saved
+        if isinstance(saved, dict):  # a field added since had its old value in the run that wrote it
+            saved = _config_json(DQNConfig()) | BEFORE_FIELDS | saved
         if state.get("algorithm") != ALGORITHM or saved != _config_json(self.config) \
                 or state.get("catalog_sha256") != self.cat.sha256 or state.get("seed") != self.seed:
             raise ConfigError(f"cannot resume: {self.checkpoint_path} was written by a different run "
@@ -599,6 +604,7 @@ class _Run:
                                                           "networks": {"q_net": old["q_net"]}}] if old else []))
         self.vector.load(state["vector"], lambda _env, action, _u: action)
         self.pending = [_restore_episode(e) for e in state["pending"]]
+        self.waiting = [(int(i), int(a)) for i, a in state.get("waiting", [])]  # checked again at the next step
 
     def checkpoint(self) -> None:
         learner = self.learner
@@ -610,7 +616,7 @@ class _Run:
             "buffer": learner.buffer.state(), "gradient_steps": learner.gradient_steps,
             "last_loss": learner.last_loss, "rng": numpy_rng_state(self.rng), "stats": self.stats.state(),
             "validation": self.validation, "shortlist": self.shortlist.state(), "vector": self.vector.state(),
-            "pending": [_saved_episode(e) for e in self.pending]})
+            "pending": [_saved_episode(e) for e in self.pending], "waiting": [list(w) for w in self.waiting]})
         self.metrics.flush()
 
     def train(self, episodes: int, callback: Callback | None, command: str | None) -> TrainResult:
@@ -706,10 +712,16 @@ class _Run:
 
     def _vector_step(self, updating: Updates) -> None:
         """One action in every active environment: the actions first, then the gradient steps start, then the
-        reach checks of the arms this step finishes, then the environments step."""
+        reach checks of the arms this step finishes, then the environments step.
+
+        With `overlap_checks`, an environment whose action finishes its arm steps only at the next vector step
+        (`self.waiting`, after that step's actions and with its gradient steps running), so that its check
+        runs beside them; it chooses no action meanwhile."""
         config, cat, envs, vector = self.config, self.cat, self.envs, self.vector
         vector.fill()
-        actions = self._actions(vector.active)
+        waiting, self.waiting = self.waiting, []
+        busy = {i for i, _ in waiting}
+        actions = self._actions([(i, e) for i, e in vector.active if i not in busy])
         before = self.total_steps
         self.total_steps += len(actions)
         if len(self.learner.buffer) >= config.learning_starts:
@@ -717,7 +729,9 @@ class _Run:
         for i, action in actions:  # the checks of the arms this step finishes start now, side by side
             if cat.modules[action].is_end_effector:
                 self.reach.prefetch(Arrangement(cat, (*envs[i].arrangement.slots, Slot(action))), envs[i].task)
-        for i, action in actions:
+                if config.overlap_checks:
+                    self.waiting.append((i, action))
+        for i, action in waiting + [a for a in actions if a not in self.waiting]:
             ended = vector.step(i, action, action)
             if ended is not None:
                 self.pending.append(ended)

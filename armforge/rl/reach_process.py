@@ -138,7 +138,7 @@ def _angles_key(joint_angles: dict[str, float] | None) -> tuple[tuple[str, float
 class _Child:
     """One child process and its two pipes; answers come back in the order of the requests."""
 
-    def __init__(self, catalog: Catalog, ik_rounds: int, ik_restarts: int) -> None:
+    def __init__(self, catalog: Catalog, ik_rounds: int, ik_restarts: int, ik_pose_restarts: int) -> None:
         to_child_r, to_child_w = os.pipe()
         from_child_r, from_child_w = os.pipe()
         env = dict(os.environ)
@@ -160,7 +160,7 @@ class _Child:
         self.received = 0
         self.ready: dict[int, Any] = {}
         self.cpu_s: float | None = None
-        self.submit("init", catalog, ik_rounds, ik_restarts)
+        self.submit("init", catalog, ik_rounds, ik_restarts, ik_pose_restarts)
 
     @property
     def outstanding(self) -> int:
@@ -309,11 +309,11 @@ class ReachPool:
     """
 
     def __init__(self, catalog: Catalog, *, ik_rounds: int, ik_restarts: int, tolerance_m: float,
-                 children: int = CHILDREN) -> None:
+                 ik_pose_restarts: int = 10, children: int = CHILDREN) -> None:
         made: list[_Child] = []
         try:
             for _ in range(children):
-                made.append(_Child(catalog, ik_rounds, ik_restarts))
+                made.append(_Child(catalog, ik_rounds, ik_restarts, ik_pose_restarts))
         except BaseException:
             for child in made:
                 child.shutdown()
@@ -385,23 +385,28 @@ class ReachPool:
             self.close()
 
 
-def reach_source(catalog: Catalog, *, ik_rounds: int, ik_restarts: int, tolerance_m: float) -> Any:
+def reach_source(catalog: Catalog, *, ik_rounds: int, ik_restarts: int, tolerance_m: float,
+                 ik_pose_restarts: int = 10) -> Any:
     """A training run's reach check of finished arms: a `ReachPool` when `use_process()`, else the
-    `ScreenedReach` it keeps, here (the same results either way)."""
+    `ScreenedReach` it keeps, here (the same results either way). `ik_pose_restarts`: the restarts of a goal
+    with a tool axis (`IKSettings.pose_restarts`)."""
     if use_process():
         try:
             return ReachPool(catalog, ik_rounds=ik_rounds, ik_restarts=ik_restarts, tolerance_m=tolerance_m,
-                             children=CHILDREN)
+                             ik_pose_restarts=ik_pose_restarts, children=CHILDREN)
         except (OSError, ReachProcessError) as exc:
             print(f"armforge: reach checks stay in this process ({exc})", file=sys.stderr)
-    return local_source(ik_rounds=ik_rounds, ik_restarts=ik_restarts, tolerance_m=tolerance_m)
+    return local_source(ik_rounds=ik_rounds, ik_restarts=ik_restarts, tolerance_m=tolerance_m,
+                        ik_pose_restarts=ik_pose_restarts)
 
 
-def local_source(*, ik_rounds: int, ik_restarts: int, tolerance_m: float) -> ScreenedReach:
+def local_source(*, ik_rounds: int, ik_restarts: int, tolerance_m: float, ik_pose_restarts: int = 10
+                 ) -> ScreenedReach:
     """The `ScreenedReach` of a training run, in this process."""
     from armforge.reach import IKSettings, ReachChecker
 
-    checker = ReachChecker(settings=IKSettings(rounds=ik_rounds, restarts=ik_restarts))
+    checker = ReachChecker(settings=IKSettings(rounds=ik_rounds, restarts=ik_restarts,
+                                               pose_restarts=ik_pose_restarts))
     return ScreenedReach(ReachCache(checker, tolerance_m=tolerance_m, skip_beyond_reach=True))
 
 
@@ -422,7 +427,8 @@ def _serve(requests: IO[bytes], answers: IO[bytes]) -> None:
         try:
             if kind == "init":
                 catalog = message[1]
-                checker = ReachChecker(settings=IKSettings(rounds=message[2], restarts=message[3]))
+                checker = ReachChecker(settings=IKSettings(rounds=message[2], restarts=message[3],
+                                                           pose_restarts=message[4]))
                 value: Any = None
             elif kind == "check":
                 arrangement, task = Arrangement(catalog, message[1]), message[2]

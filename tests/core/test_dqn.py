@@ -17,6 +17,7 @@ from armforge.errors import ConfigError
 from armforge.goal import Goal
 from armforge.objective import Weights
 from armforge.reach import ReachCache, ReachChecker, evaluate
+from armforge.rl import dqn
 from armforge.rl.artifacts import CHECKPOINT_NAME, load_checkpoint, load_policy, save_checkpoint
 from armforge.rl.configs import DQNConfig
 from armforge.rl.dqn import DQNPolicy, td_target, train_dqn
@@ -110,7 +111,6 @@ def test_gradient_steps_beside_the_environment_steps_change_nothing(tmp_path: Pa
                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     """The gradient steps run in a second thread while the environments step (dqn.Updates); run in line
     after the actions are chosen instead, they give the same tensors and the same episodes."""
-    from armforge.rl import dqn
 
     threaded = _train(tmp_path / "threaded", 40, seed=3)
 
@@ -149,11 +149,34 @@ def test_resume_continues_exactly(tmp_path: Path) -> None:
     assert [e["return"] for e in lines] == [e["return"] for e in straight_lines]
 
 
+def test_overlapped_checks_are_deterministic_and_resume_exactly(tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """overlap_checks (an environment whose action finishes its arm steps at the next vector step, its check
+    running meanwhile): the same tensors and episodes with the checks in the reach process or in this one, a
+    run stopped with arms waiting resumes exactly, and the flag does change the run."""
+    straight = _train(tmp_path / "straight", 50, seed=5, overlap_checks=True)
+    _train(tmp_path / "split", 24, seed=5, overlap_checks=True)
+    assert load_checkpoint(tmp_path / "split" / CHECKPOINT_NAME)["waiting"]  # two arms wait for their checks
+    resumed = _train(tmp_path / "split", 50, seed=5, resume=True, overlap_checks=True)
+    monkeypatch.setenv("ARMFORGE_REACH_PROCESS", "0")
+    here = _train(tmp_path / "here", 50, seed=5, overlap_checks=True)
+    plain = _train(tmp_path / "plain", 50, seed=5, overlap_checks=False)
+    a = _weights(straight.policy_path)
+    for other in (resumed, here):
+        b = _weights(other.policy_path)
+        assert all(torch.equal(a[k], b[k]) for k in a)
+    returns = [[json.loads(x)["return"] for x in r.metrics_path.read_text().splitlines() if '"return"' in x]
+               for r in (straight, resumed, here, plain)]
+    assert returns[0] == returns[1] == returns[2] and len(returns[0]) == 50
+    assert returns[3] != returns[0]
+
+
 def test_replay_keeps_codes_as_booleans_and_resumes_from_float_checkpoints(tmp_path: Path) -> None:
     """The one-hot codes are stored as booleans (a quarter of the checkpoint's bytes); a checkpoint written
     before, with float32 codes and without the fields added since, resumes to the same weights."""
-    straight = _train(tmp_path / "straight", 50, seed=5)
-    _train(tmp_path / "split", 25, seed=5)
+    before = dqn.BEFORE_FIELDS  # how runs went before those fields
+    straight = _train(tmp_path / "straight", 50, seed=5, **before)
+    _train(tmp_path / "split", 25, seed=5, **before)
     path = tmp_path / "split" / CHECKPOINT_NAME
     state = load_checkpoint(path)
     data = state["buffer"]["data"]
@@ -163,9 +186,10 @@ def test_replay_keeps_codes_as_booleans_and_resumes_from_float_checkpoints(tmp_p
         data[key] = data[key].astype(np.float32)  # what an older trainer wrote
     config = json.loads(state["config"])
     del config["select_goals"], config["select_every"]  # fields it did not have yet (their defaults: off)
+    del config["ik_pose_restarts"], config["overlap_checks"]  # added later: dqn.BEFORE_FIELDS says how it ran
     state["config"] = json.dumps(config)
     save_checkpoint(path, state)
-    resumed = _train(tmp_path / "split", 50, seed=5, resume=True)
+    resumed = _train(tmp_path / "split", 50, seed=5, resume=True, **before)
     a, b = _weights(straight.policy_path), _weights(resumed.policy_path)
     assert all(torch.equal(a[k], b[k]) for k in a)
 

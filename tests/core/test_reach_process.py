@@ -183,3 +183,19 @@ def test_a_daemonic_process_such_as_a_celery_child_can_start_the_child(tmp_path:
     here = train_dqn(catalog="paper-mini", episodes=15, seed=3, weights=Weights(), hyperparameters=FAST,
                      out_dir=tmp_path / "here")
     assert load_policy(here.policy_path).metadata["tensor_sha256"] == sha
+
+
+def test_the_children_spend_the_runs_restarts_on_a_goal_with_a_tool_axis() -> None:
+    """`ik_pose_restarts` reaches the child: a tool-axis goal this arm misses uses exactly that many restarts,
+    there as here."""
+    catalog = load_catalog("hebi-x")
+    arm = Arrangement.from_names(catalog, ["X8-9", "X5-heavy-right-inside", "X8-9", "X5-link-0.25", "X5-4",
+                                           "X5-link-0.25", "X5-1", "gripper"])
+    task = Task.parse({"goals": [{"position": [0.05, 0.0, 0.1], "tool_axis": [0.0, 0.0, 1.0]}]})
+    for restarts in (1, 3):
+        here = local_source(**SETTINGS, ik_pose_restarts=restarts)
+        with ReachPool(catalog, **SETTINGS, ik_pose_restarts=restarts) as there:
+            (a, _), (b, _) = here.outcome(arm, task), there.outcome(arm, task)
+        here.close()
+        assert a == b and not a.reached
+        assert [r.restarts for r in a.results] == [restarts]
