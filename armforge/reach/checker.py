@@ -19,8 +19,9 @@ says whether any pose was within tolerance (`position_reached`) and, for the pos
 torques, ratios, clearance and the first failure. Feasibility is checked only on poses that reach.
 
 Traps avoided (shared/REFERENCE.md): URDF files are content-addressed (`armforge.urdf.urdf_file`;
-PyBullet caches by path); bodies are reused per URDF and cleared with `resetSimulation` (removeBody
-leaks); the client is created lazily in the process that uses it (never inherited across fork).
+PyBullet caches by path), written into the checker's own scratch folder and removed once loaded; bodies
+are reused per URDF and cleared with `resetSimulation` (removeBody leaks); the client is created lazily
+in the process that uses it (never inherited across fork).
 """
 
 from __future__ import annotations
@@ -31,7 +32,9 @@ import ctypes
 import hashlib
 import math
 import os
+import shutil
 import sys
+import tempfile
 import weakref
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -179,6 +182,7 @@ class ReachChecker:
         self.settings = settings or IKSettings()
         self.max_bodies = max_bodies
         self._urdf_dir = Path(urdf_dir) if urdf_dir else None
+        self._scratch: tuple[int, Path] | None = None  # (pid, folder) of the files loads read, without urdf_dir
         self._client: Any = None
         self._pid = -1
         self._bodies: dict[str, _Body] = {}
@@ -196,12 +200,26 @@ class ReachChecker:
         self.close()
 
     def close(self) -> None:
-        """Disconnect the PyBullet client (safe to call twice)."""
+        """Disconnect the PyBullet client and remove the scratch folder (safe to call twice)."""
         if self._client is not None and self._pid == os.getpid():
             with contextlib.suppress(Exception):  # already disconnected is fine at close
                 self._client.disconnect()
         self._client = None
         self._bodies.clear()
+        if self._scratch is not None:
+            _remove_scratch(*self._scratch)
+        self._scratch = None
+
+    def _urdf_path(self, urdf: str) -> tuple[Path, bool]:
+        """A file holding `urdf` for loadURDF, and whether to remove it after the load. Without `urdf_dir`
+        the file goes into this process's own scratch folder and is removed once loaded (a training run
+        loads thousands of arms: a shared folder kept them all); with `urdf_dir` it stays there."""
+        if self._urdf_dir is not None:
+            return urdf_file(urdf, self._urdf_dir), False
+        if self._scratch is None or self._scratch[0] != os.getpid():  # never a folder of the parent's
+            self._scratch = (os.getpid(), Path(tempfile.mkdtemp(prefix="armforge-urdf-")))
+            weakref.finalize(self, _remove_scratch, *self._scratch)  # a checker collected without close
+        return urdf_file(urdf, self._scratch[1]), True
 
     def _p(self) -> Any:
         if self._client is None or self._pid != os.getpid():
@@ -271,8 +289,13 @@ class ReachChecker:
         # Inertials from the file: the torque check needs the URDF's masses and centres of mass as written.
         # Implicit cylinders: true cylinders for the distance queries (the default is a faceted hull,
         # slower and up to 2 mm off). Neither flag changes the kinematics the IK sees.
-        body_id = p.loadURDF(str(urdf_file(urdf, self._urdf_dir)), useFixedBase=True,
-                             flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER)
+        path, scratch = self._urdf_path(urdf)
+        try:
+            body_id = p.loadURDF(str(path), useFixedBase=True,
+                                 flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER)
+        finally:
+            if scratch:
+                path.unlink(missing_ok=True)
         self.loads += 1
         joints, names, ee = [], [], -1
         for j in range(p.getNumJoints(body_id)):
@@ -534,6 +557,12 @@ def _bullet_client(mode: int) -> Any:
             return attribute
 
     return _Client(connection_mode=mode)
+
+
+def _remove_scratch(pid: int, folder: Path) -> None:
+    """Remove a checker's scratch folder, only in the process that made it (a forked child never does)."""
+    if os.getpid() == pid:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _urdf_key(urdf: str) -> str:

@@ -133,6 +133,24 @@ def test_body_cache_is_bounded_by_reset_not_remove():
         assert len(checker._bodies) <= 4
 
 
+def test_loaded_urdf_files_are_removed_and_the_scratch_folder_goes_with_the_checker(tmp_path):
+    """Without urdf_dir, each arm's URDF is written into the checker's own folder and removed once loaded;
+    closing removes the folder. With urdf_dir the files stay there (content-addressed)."""
+    arms = [Arrangement.from_names(HEBI, ["X8-9", ("X5-link", (extension, 0.0)), "gripper"])
+            for extension in (0.2, 0.3, 0.4)]
+    with ReachChecker() as checker:
+        for arm in arms:
+            checker.check(arm, Goal((0.3, 0.0, 0.1)))
+        assert checker.loads == 3
+        folder = checker._scratch[1]
+        assert folder.is_dir() and not any(folder.iterdir())
+    assert not folder.exists()
+    with ReachChecker(urdf_dir=tmp_path) as kept:
+        for arm in arms:
+            kept.check(arm, Goal((0.3, 0.0, 0.1)))
+    assert len(list(tmp_path.glob("*.urdf"))) == 3
+
+
 # --- the one reach cache --------------------------------------------------------------------------
 def _one_link(extension_m: float) -> Arrangement:
     return Arrangement.from_names(HEBI, ["X8-9", ("X5-link", (extension_m, 0.0)), "gripper"])
