@@ -144,6 +144,12 @@ def test_loaded_urdf_files_are_removed_and_the_scratch_folder_goes_with_the_chec
         assert checker.loads == 3
         folder = checker._scratch[1]
         assert folder.is_dir() and not any(folder.iterdir())
+        pid = os.fork()
+        if pid == 0:  # a forked child closing its copy of the checker leaves the parent's folder alone
+            checker.close()
+            os._exit(0)
+        os.waitpid(pid, 0)
+        assert folder.is_dir()
     assert not folder.exists()
     with ReachChecker(urdf_dir=tmp_path) as kept:
         for arm in arms:
