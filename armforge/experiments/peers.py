@@ -55,6 +55,7 @@ from armforge.goal import Goal
 from armforge.objective import DEFAULT_WEIGHTS, Weights
 from armforge.reach import DEFAULT_TOLERANCE_M, Evaluation, IKSettings, ReachCache, ReachChecker, evaluate
 from armforge.reach.bounds import prefix_screen
+from armforge.rl.configs import DQNConfig
 from armforge.rl.envs.modular import ModularArmEnv, encode, valid_actions
 from armforge.rl.rollout import Screen
 from armforge.task import Task
@@ -75,7 +76,8 @@ PEER_SEED = 0
 PEER_CACHE = Path("var") / "peers"
 """Where trained peers are kept, relative to the working directory (not committed)."""
 TRAIN_IK = IKSettings(rounds=6, restarts=6)
-"""The reach check during training: DQNConfig's ik_rounds / ik_restarts defaults."""
+"""The reach check during training: DQNConfig's ik_rounds / ik_restarts defaults (the peers' plain mode has no
+tool-axis goals, so its ik_pose_restarts does not enter)."""
 
 
 @dataclass(frozen=True)
@@ -519,8 +521,6 @@ def same_budget_dir(catalog: Catalog, episodes: int = PEER_EPISODES, seed: int =
                     cache_dir: Path = PEER_CACHE) -> Path:
     """The run directory `ours_same_budget` trains into (its policy.pt, metrics and checkpoint), named also by
     the DQN's default hyperparameters, so that a change of them trains it again."""
-    from armforge.rl.configs import DQNConfig
-
     defaults = hashlib.sha256(json.dumps(asdict(DQNConfig()), sort_keys=True).encode()).hexdigest()[:8]
     return cache_dir / f"{catalog.name}-dqn-{catalog.sha256[:12]}-{defaults}-{episodes}ep-seed{seed}"
 

@@ -210,16 +210,16 @@ class ReachChecker:
             _remove_scratch(*self._scratch)
         self._scratch = None
 
-    def _urdf_path(self, urdf: str) -> tuple[Path, bool]:
-        """A file holding `urdf` for loadURDF, and whether to remove it after the load. Without `urdf_dir`
-        the file goes into this process's own scratch folder and is removed once loaded (a training run
-        loads thousands of arms: a shared folder kept them all); with `urdf_dir` it stays there."""
+    def _urdf_path(self, urdf: str) -> Path:
+        """A file holding `urdf` for loadURDF: in `urdf_dir`, kept there, or else in this process's own
+        scratch folder, removed once loaded (`_body`; a training run loads thousands of arms, and a shared
+        folder kept them all)."""
         if self._urdf_dir is not None:
-            return urdf_file(urdf, self._urdf_dir), False
+            return urdf_file(urdf, self._urdf_dir)
         if self._scratch is None or self._scratch[0] != os.getpid():  # never a folder of the parent's
             self._scratch = (os.getpid(), Path(tempfile.mkdtemp(prefix="armforge-urdf-")))
             weakref.finalize(self, _remove_scratch, *self._scratch)  # a checker collected without close
-        return urdf_file(urdf, self._scratch[1]), True
+        return urdf_file(urdf, self._scratch[1])
 
     def _p(self) -> Any:
         if self._client is None or self._pid != os.getpid():
@@ -289,12 +289,12 @@ class ReachChecker:
         # Inertials from the file: the torque check needs the URDF's masses and centres of mass as written.
         # Implicit cylinders: true cylinders for the distance queries (the default is a faceted hull,
         # slower and up to 2 mm off). Neither flag changes the kinematics the IK sees.
-        path, scratch = self._urdf_path(urdf)
+        path = self._urdf_path(urdf)
         try:
             body_id = p.loadURDF(str(path), useFixedBase=True,
                                  flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER)
         finally:
-            if scratch:
+            if self._urdf_dir is None:  # a scratch file
                 path.unlink(missing_ok=True)
         self.loads += 1
         joints, names, ee = [], [], -1

@@ -43,6 +43,7 @@ from armforge.catalog import Catalog, load_catalog
 from armforge.errors import ConfigError, PolicyError
 from armforge.goal import Goal
 from armforge.objective import DEFAULT_WEIGHTS, Weights
+from armforge.reach import IKSettings
 from armforge.reach.bounds import prefix_screen
 from armforge.rl.artifacts import (
     CHECKPOINT_NAME,
@@ -534,8 +535,9 @@ def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
     torch.set_num_threads(config.torch_threads)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    reach = reach_source(cat, ik_rounds=config.ik_rounds, ik_restarts=config.ik_restarts,
-                         ik_pose_restarts=config.ik_pose_restarts, tolerance_m=config.tolerance_m)
+    reach = reach_source(cat, settings=IKSettings(rounds=config.ik_rounds, restarts=config.ik_restarts,
+                                                  pose_restarts=config.ik_pose_restarts),
+                         tolerance_m=config.tolerance_m)
     try:  # the reach process never outlives the run (an error, a stop)
         return _Run(config, cat, reach, rng, seed, weights, out_dir, resume=resume).train(episodes, callback, command)
     finally:
@@ -726,12 +728,15 @@ class _Run:
         self.total_steps += len(actions)
         if len(self.learner.buffer) >= config.learning_starts:
             updating.start(self.total_steps // config.train_every - before // config.train_every)
+        now = []  # what steps now: the arms that waited first, then every action not set to wait
         for i, action in actions:  # the checks of the arms this step finishes start now, side by side
             if cat.modules[action].is_end_effector:
                 self.reach.prefetch(Arrangement(cat, (*envs[i].arrangement.slots, Slot(action))), envs[i].task)
                 if config.overlap_checks:
                     self.waiting.append((i, action))
-        for i, action in waiting + [a for a in actions if a not in self.waiting]:
+                    continue
+            now.append((i, action))
+        for i, action in waiting + now:
             ended = vector.step(i, action, action)
             if ended is not None:
                 self.pending.append(ended)

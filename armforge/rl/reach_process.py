@@ -46,7 +46,7 @@ from armforge.arrangement import Arrangement
 from armforge.catalog import Catalog
 from armforge.errors import ArmforgeError
 from armforge.goal import Goal, in_goal_box
-from armforge.reach import ReachCache, ReachResult, reach_excluded
+from armforge.reach import IKSettings, ReachCache, ReachResult, reach_excluded
 from armforge.reach.bounds import beyond_reach
 from armforge.reach.cache import CacheKey
 from armforge.reach.feasibility import Feasibility
@@ -70,7 +70,8 @@ _HEADER = struct.Struct("!Q")
 MESSAGE_CLASSES = frozenset({
     ("armforge.arrangement", "Slot"), ("armforge.catalog", "Catalog"), ("armforge.catalog", "Module"),
     ("armforge.goal", "Goal"), ("armforge.task", "Task"), ("armforge.task", "Box"), ("armforge.task", "Sphere"),
-    ("armforge.reach.checker", "ReachResult"), ("armforge.reach.feasibility", "Feasibility"),
+    ("armforge.reach.checker", "ReachResult"), ("armforge.reach.checker", "IKSettings"),
+    ("armforge.reach.feasibility", "Feasibility"),
     ("armforge.reach.task_result", "TaskReach"), ("numpy", "dtype"), ("numpy", "ndarray"),
     *((core, name) for core in ("numpy.core.multiarray", "numpy._core.multiarray")
       for name in ("scalar", "_reconstruct")),
@@ -138,7 +139,7 @@ def _angles_key(joint_angles: dict[str, float] | None) -> tuple[tuple[str, float
 class _Child:
     """One child process and its two pipes; answers come back in the order of the requests."""
 
-    def __init__(self, catalog: Catalog, ik_rounds: int, ik_restarts: int, ik_pose_restarts: int) -> None:
+    def __init__(self, catalog: Catalog, settings: IKSettings) -> None:
         to_child_r, to_child_w = os.pipe()
         from_child_r, from_child_w = os.pipe()
         env = dict(os.environ)
@@ -160,7 +161,7 @@ class _Child:
         self.received = 0
         self.ready: dict[int, Any] = {}
         self.cpu_s: float | None = None
-        self.submit("init", catalog, ik_rounds, ik_restarts, ik_pose_restarts)
+        self.submit("init", catalog, settings)
 
     @property
     def outstanding(self) -> int:
@@ -308,12 +309,12 @@ class ReachPool:
     known once closed.
     """
 
-    def __init__(self, catalog: Catalog, *, ik_rounds: int, ik_restarts: int, tolerance_m: float,
-                 ik_pose_restarts: int = 10, children: int = CHILDREN) -> None:
+    def __init__(self, catalog: Catalog, *, settings: IKSettings, tolerance_m: float,
+                 children: int = CHILDREN) -> None:
         made: list[_Child] = []
         try:
             for _ in range(children):
-                made.append(_Child(catalog, ik_rounds, ik_restarts, ik_pose_restarts))
+                made.append(_Child(catalog, settings))
         except BaseException:
             for child in made:
                 child.shutdown()
@@ -385,28 +386,22 @@ class ReachPool:
             self.close()
 
 
-def reach_source(catalog: Catalog, *, ik_rounds: int, ik_restarts: int, tolerance_m: float,
-                 ik_pose_restarts: int = 10) -> Any:
-    """A training run's reach check of finished arms: a `ReachPool` when `use_process()`, else the
-    `ScreenedReach` it keeps, here (the same results either way). `ik_pose_restarts`: the restarts of a goal
-    with a tool axis (`IKSettings.pose_restarts`)."""
+def reach_source(catalog: Catalog, *, settings: IKSettings, tolerance_m: float) -> Any:
+    """A training run's reach check of finished arms, with the solver budget `settings`: a `ReachPool` when
+    `use_process()`, else the `ScreenedReach` it keeps, here (the same results either way)."""
     if use_process():
         try:
-            return ReachPool(catalog, ik_rounds=ik_rounds, ik_restarts=ik_restarts, tolerance_m=tolerance_m,
-                             ik_pose_restarts=ik_pose_restarts, children=CHILDREN)
+            return ReachPool(catalog, settings=settings, tolerance_m=tolerance_m, children=CHILDREN)
         except (OSError, ReachProcessError) as exc:
             print(f"armforge: reach checks stay in this process ({exc})", file=sys.stderr)
-    return local_source(ik_rounds=ik_rounds, ik_restarts=ik_restarts, tolerance_m=tolerance_m,
-                        ik_pose_restarts=ik_pose_restarts)
+    return local_source(settings=settings, tolerance_m=tolerance_m)
 
 
-def local_source(*, ik_rounds: int, ik_restarts: int, tolerance_m: float, ik_pose_restarts: int = 10
-                 ) -> ScreenedReach:
+def local_source(*, settings: IKSettings, tolerance_m: float) -> ScreenedReach:
     """The `ScreenedReach` of a training run, in this process."""
-    from armforge.reach import IKSettings, ReachChecker
+    from armforge.reach import ReachChecker
 
-    checker = ReachChecker(settings=IKSettings(rounds=ik_rounds, restarts=ik_restarts,
-                                               pose_restarts=ik_pose_restarts))
+    checker = ReachChecker(settings=settings)
     return ScreenedReach(ReachCache(checker, tolerance_m=tolerance_m, skip_beyond_reach=True))
 
 
@@ -414,7 +409,7 @@ def _serve(requests: IO[bytes], answers: IO[bytes]) -> None:
     """The child's loop: answer each request, in order, until "close" or the parent's pipe closes."""
     import resource
 
-    from armforge.reach import IKSettings, ReachChecker
+    from armforge.reach import ReachChecker
 
     checker: Any = None
     catalog: Any = None
@@ -427,8 +422,7 @@ def _serve(requests: IO[bytes], answers: IO[bytes]) -> None:
         try:
             if kind == "init":
                 catalog = message[1]
-                checker = ReachChecker(settings=IKSettings(rounds=message[2], restarts=message[3],
-                                                           pose_restarts=message[4]))
+                checker = ReachChecker(settings=message[2])
                 value: Any = None
             elif kind == "check":
                 arrangement, task = Arrangement(catalog, message[1]), message[2]

@@ -16,6 +16,7 @@ from armforge.arrangement import Arrangement
 from armforge.catalog import load_catalog
 from armforge.goal import Goal
 from armforge.objective import Weights
+from armforge.reach import IKSettings
 from armforge.rl import reach_process
 from armforge.rl.artifacts import load_policy
 from armforge.rl.dqn import train_dqn
@@ -25,7 +26,7 @@ from armforge.task import Task
 
 FAST = {"random_episodes": 10, "temperature_decay": 20.0, "learning_starts": 32, "batch_size": 32,
         "hidden": [32, 32], "validate_every": 20, "checkpoint_every": 1000, "target_update_every": 20}
-SETTINGS: dict[str, Any] = {"ik_rounds": 6, "ik_restarts": 6, "tolerance_m": 0.01}
+SETTINGS: dict[str, Any] = {"settings": IKSettings(rounds=6, restarts=6), "tolerance_m": 0.01}
 
 
 def _train(out: Path, episodes: int, **kwargs: Any) -> Any:
@@ -186,15 +187,16 @@ def test_a_daemonic_process_such_as_a_celery_child_can_start_the_child(tmp_path:
 
 
 def test_the_children_spend_the_runs_restarts_on_a_goal_with_a_tool_axis() -> None:
-    """`ik_pose_restarts` reaches the child: a tool-axis goal this arm misses uses exactly that many restarts,
-    there as here."""
+    """The settings' `pose_restarts` (DQNConfig's `ik_pose_restarts`) reach the child: a tool-axis goal this arm
+    misses uses exactly that many restarts, there as here."""
     catalog = load_catalog("hebi-x")
     arm = Arrangement.from_names(catalog, ["X8-9", "X5-heavy-right-inside", "X8-9", "X5-link-0.25", "X5-4",
                                            "X5-link-0.25", "X5-1", "gripper"])
     task = Task.parse({"goals": [{"position": [0.05, 0.0, 0.1], "tool_axis": [0.0, 0.0, 1.0]}]})
     for restarts in (1, 3):
-        here = local_source(**SETTINGS, ik_pose_restarts=restarts)
-        with ReachPool(catalog, **SETTINGS, ik_pose_restarts=restarts) as there:
+        settings = IKSettings(rounds=6, restarts=6, pose_restarts=restarts)
+        here = local_source(settings=settings, tolerance_m=0.01)
+        with ReachPool(catalog, settings=settings, tolerance_m=0.01) as there:
             (a, _), (b, _) = here.outcome(arm, task), there.outcome(arm, task)
         here.close()
         assert a == b and not a.reached
