@@ -29,7 +29,9 @@ armforge.rl.configs.HybridConfig.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -97,6 +99,9 @@ from armforge.rl.vector import Step as EpisodeStep
 from armforge.task import MAX_GOALS, Task
 
 ALGORITHM = "hybrid"
+PARALLEL = len(os.sched_getaffinity(0)) > 1
+"""Whether a learner runs the SAC's half of each update on a second thread (`_Learner.update`): where this
+process may use more than one core. Either way the update computes the same tensors."""
 CONDITIONED_INPUTS = ["arrangement", "goal", "weights"]
 """What a hybrid trained with `sample_weights` reads (artifact metadata "inputs"); older ones read no weights."""
 TASK_INPUTS = ["arrangement", "task"]
@@ -422,53 +427,102 @@ class _Learner:
                 "state", *condition, "action", "mask")}, rng)
         self.twist_span = twist_span
         self.gradient_steps = 0
+        self.parallel = PARALLEL
+        self._pool: ThreadPoolExecutor | None = None
         self.losses = {"dqn_loss": 0.0, "critic_loss": 0.0, "actor_loss": 0.0, "alpha": self.sac.alpha}
 
     def update(self, generator: torch.Generator) -> None:
+        """One joint step (H1-H5) on one batch, in two halves that touch disjoint networks and optimisers.
+
+        The DQN's half (this thread) computes the bootstrap target y (H1) and the H3 target from the actor and
+        the critic targets, hands both over, then takes the DQN's step (H2, H3). The SAC's half (with
+        `parallel`, on a second thread, which torch's matrix products let run beside this one) takes the
+        critics' step on y (H4), then, once the H3 target is read, the actor's and temperature's (H5) and the
+        critic targets' Polyak step. Every tensor operation is the sequential step's, each on one torch thread,
+        so both ways give the same tensors bit for bit (tests/core/test_hybrid.py).
+        """
         cfg, link = self.cfg, self.layout.link_index
         batch = {k: torch.from_numpy(v) for k, v in self.buffer.sample(cfg.batch_size).items()}
         x = self.layout.inputs(batch["state"], batch)
         x_next = self.layout.inputs(batch["next_state"], batch)
-        with torch.no_grad():
-            safe = batch["next_mask"].clone()
-            safe[:, 0] |= ~safe.any(dim=1)  # terminal rows: any finite column; (1 - done) zeroes them
-            choice = masked(self.q_net(x_next), safe).argmax(dim=1, keepdim=True)
-            # No return exceeds the reach reward: clipping at 1 stops the max over modules inflating values.
-            next_value = self.q_target(x_next).gather(1, choice).squeeze(1).clamp(max=1.0)
-            target = batch["reward"] + cfg.gamma * (1.0 - batch["done"]) * next_value         # H1
-            link_value = self.sac.critic_target.min_q(x, self.sac.actor.greedy(x))          # H3 target
         is_link = batch["action"] == link
         link_valid = batch["mask"][:, link]
-        q_all = self.q_net(x)
-        q_taken = q_all.gather(1, batch["action"].unsqueeze(1)).squeeze(1)
-        loss = torch.zeros(())
-        if bool((~is_link).any()):
-            loss = loss + nn.functional.smooth_l1_loss(q_taken[~is_link], target[~is_link])   # H2
-        if bool(link_valid.any()):
-            loss = loss + nn.functional.smooth_l1_loss(q_all[link_valid, link], link_value[link_valid])  # H3
-        if self.demo_choices is not None and len(self.demo_choices):
-            states, shown = self._demonstrated(self.demo_choices)
-            loss = loss + cfg.demo_margin_weight * choice_margin(self.q_net(states), shown["mask"], shown["action"],
-                                                                 cfg.demo_margin)
-        self.q_opt.zero_grad()
-        loss.backward()
-        nn.utils.clip_grad_norm_(self.q_net.parameters(), cfg.max_grad_norm)
-        self.q_opt.step()
-        self.losses["dqn_loss"] = float(loss.detach())
-        if bool(is_link.any()):
-            self.losses["critic_loss"] = self.sac.update_critic(subset(x, is_link), batch["u"][is_link],
-                                                                target[is_link])                # H4
-        if bool(link_valid.any()):
-            imitate = None
-            if self.demos is not None and len(self.demos):
-                states, shown = self._demonstrated(self.demos)
-                imitate = link_imitation(states, shown["u"], cfg.demo_imitation, self.twist_span)
-            self.losses["actor_loss"], self.losses["alpha"] = self.sac.update_actor(
-                subset(x, link_valid), generator, imitate)                                     # H5
-        self.sac.update_targets()
+        any_link, any_valid = bool(is_link.any()), bool(link_valid.any())
+        # The demonstration batches are drawn here, in this order, before either half runs: both draw from
+        # the replay's generator, so the draws stay in the order of the sequential step.
+        chosen = self._demonstrated(self.demo_choices) if self.demo_choices is not None and len(
+            self.demo_choices) else None
+        imitate = None
+        if any_valid and self.demos is not None and len(self.demos):
+            states, shown = self._demonstrated(self.demos)
+            imitate = link_imitation(states, shown["u"], cfg.demo_imitation, self.twist_span)
+        targets: Future[torch.Tensor] = Future()
+        link_values: Future[torch.Tensor] = Future()
+
+        def sac_half() -> None:
+            target = targets.result()
+            if any_link:
+                self.losses["critic_loss"] = self.sac.update_critic(subset(x, is_link), batch["u"][is_link],
+                                                                    target[is_link])            # H4
+            link_values.result()  # read by the DQN's half from the actor and critic targets before this step
+            if any_valid:
+                self.losses["actor_loss"], self.losses["alpha"] = self.sac.update_actor(
+                    subset(x, link_valid), generator, imitate)                                 # H5
+            self.sac.update_targets()
+
+        sac_done = self._other_core().submit(sac_half) if self.parallel else None
+        try:
+            with torch.no_grad():
+                safe = batch["next_mask"].clone()
+                safe[:, 0] |= ~safe.any(dim=1)  # terminal rows: any finite column; (1 - done) zeroes them
+                choice = masked(self.q_net(x_next), safe).argmax(dim=1, keepdim=True)
+                # No return exceeds the reach reward: clipping at 1 stops the max over modules inflating values.
+                next_value = self.q_target(x_next).gather(1, choice).squeeze(1).clamp(max=1.0)
+                targets.set_result(batch["reward"] + cfg.gamma * (1.0 - batch["done"]) * next_value)  # H1
+                link_values.set_result(self.sac.critic_target.min_q(x, self.sac.actor.greedy(x)))  # H3 target
+            if sac_done is None:
+                sac_half()
+            target, link_value = targets.result(), link_values.result()
+            q_all = self.q_net(x)
+            q_taken = q_all.gather(1, batch["action"].unsqueeze(1)).squeeze(1)
+            loss = torch.zeros(())
+            if bool((~is_link).any()):
+                loss = loss + nn.functional.smooth_l1_loss(q_taken[~is_link], target[~is_link])   # H2
+            if any_valid:
+                loss = loss + nn.functional.smooth_l1_loss(q_all[link_valid, link], link_value[link_valid])  # H3
+            if chosen is not None:
+                states, shown = chosen
+                loss = loss + cfg.demo_margin_weight * choice_margin(self.q_net(states), shown["mask"],
+                                                                     shown["action"], cfg.demo_margin)
+            self.q_opt.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(self.q_net.parameters(), cfg.max_grad_norm)
+            self.q_opt.step()
+            self.losses["dqn_loss"] = float(loss.detach())
+        except BaseException:
+            if sac_done is not None:  # let the SAC's half stop too, if it waits for a target, then raise this
+                for handed in (targets, link_values):
+                    if not handed.done():
+                        handed.set_exception(RuntimeError("the DQN's half of the update failed"))
+                sac_done.exception()
+            raise
+        if sac_done is not None:
+            sac_done.result()
         self.gradient_steps += 1
         if self.gradient_steps % cfg.target_update_every == 0:
             self.q_target.load_state_dict(self.q_net.state_dict())
+
+    def _other_core(self) -> ThreadPoolExecutor:
+        """The thread the SAC's halves run on, started at the first parallel update."""
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="hybrid-sac")
+        return self._pool
+
+    def close(self) -> None:
+        """Stop the SAC's thread (safe to call twice; a later update starts another)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
 
     def _demonstrated(self, buffer: ReplayBuffer) -> tuple[Inputs, dict[str, torch.Tensor]]:
         """`demo_batch` demonstrated steps drawn from `buffer`: their network inputs and their fields."""
@@ -792,6 +846,7 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
             metrics.write({"episode": episode, "greedy_rescored": pooled_score, "goals": len(selection) + len(more)})
     metrics.close()
     checker.close()
+    learner.close()
     summary: dict[str, Any] = {
         "episodes": episode, "reach_checks": env.reach.checks, "mean_reward_last_100": stats.mean_reward,
         "success_rate_last_100": stats.success_rate, "episodes_per_s": timer.rate, "validation": validation,

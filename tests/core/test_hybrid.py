@@ -84,6 +84,70 @@ TASKS = {"sample_tasks": True, "multi_goal_share": 0.6, "axis_share": 0.5}
 """A task-conditioned run whose short runs still see tasks of several goals and tool axes."""
 
 
+@pytest.mark.parametrize("extra", [None, pytest.param({**DEMOS, "demo_margin": 0.05}, marks=pytest.mark.slow),
+                                   pytest.param({**TASKS, "sample_weights": True}, marks=pytest.mark.slow)],
+                         ids=["plain", "demonstrated-choices", "tasks-and-weights"])
+def test_the_update_s_halves_on_two_threads_give_the_sequential_tensors(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, extra: dict[str, object] | None) -> None:
+    """The SAC's half of each update on a second thread (the default on more than one core) trains the same
+    networks bit for bit as running the halves one after the other, demonstration batches included."""
+    import armforge.rl.hybrid as hybrid
+
+    monkeypatch.setattr(hybrid, "PARALLEL", True)
+    parallel = _run(tmp_path / "parallel", 30, extra=extra)
+    monkeypatch.setattr(hybrid, "PARALLEL", False)
+    sequential = _run(tmp_path / "sequential", 30, extra=extra)
+    for net in sequential:
+        for name in sequential[net]:
+            torch.testing.assert_close(parallel[net][name], sequential[net][name], rtol=0, atol=0)
+
+
+def test_a_failing_half_of_a_parallel_update_raises_and_the_other_half_stops() -> None:
+    """Either half raising ends the update with its error (no half left waiting for the other), and the learner
+    still updates afterwards."""
+    import threading
+
+    from armforge.catalog import load_catalog
+    from armforge.rl.envs.hybrid import hybrid_mask
+    from armforge.rl.envs.link_design import continuous_link
+    from armforge.rl.hybrid import Layout, _Learner
+
+    cat = load_catalog("hebi-x")
+    cfg = HybridConfig(**{**TINY, "hidden": (32, 32)})
+    layout = Layout(cat.max_modules, len(cat), continuous_link(cat)[0])
+    learner = _Learner(cfg, layout, 0, np.random.default_rng(0))
+    learner.parallel = True
+    state, goal = np.zeros(layout.state_dim, np.float32), np.array([0.3, 0.1, 0.2], np.float32)
+    mask = hybrid_mask(cat, [], cat.max_modules)
+    for k in (layout.link_index, int(next(k for k in np.flatnonzero(mask) if k != layout.link_index))):
+        for _ in range(cfg.batch_size):
+            learner.buffer.add(state=state, goal=goal, action=k, u=np.zeros(2), reward=0.0, next_state=state,
+                               done=1.0, mask=mask, next_mask=mask)
+
+    def broken(*_: object) -> None:
+        raise RuntimeError("broken on purpose")
+
+    def step(outcome: list[BaseException]) -> None:
+        try:
+            learner.update(torch.Generator().manual_seed(0))
+        except RuntimeError as exc:
+            outcome.append(exc)
+
+    for network, method in ((learner.q_target, "forward"), (learner.sac, "update_critic")):
+        outcome: list[BaseException] = []
+        setattr(network, method, broken)
+        thread = threading.Thread(target=step, args=(outcome,), daemon=True)
+        thread.start()
+        thread.join(timeout=30)
+        assert not thread.is_alive(), f"the update hung with {method} of {type(network).__name__} failing"
+        assert [str(e) for e in outcome] == ["broken on purpose"]
+        delattr(network, method)
+    steps = learner.gradient_steps
+    learner.update(torch.Generator().manual_seed(0))
+    assert learner.gradient_steps == steps + 1
+    learner.close()
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("extra", [None, DEMOS, {**DEMOS, "demo_margin": 0.05}, {**TASKS, **DEMOS}],
                          ids=["plain", "demonstrations", "demonstrated-choices", "tasks"])
