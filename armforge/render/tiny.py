@@ -60,12 +60,15 @@ def render_tiny(urdf: str, poses: Sequence[dict[str, float]], marks: Marks, widt
         atexit.register(close)
     p = state.bullet
     p.resetSimulation()
-    directory = Path(tempfile.gettempdir()) / "armforge-render"
+    directory = Path(tempfile.gettempdir()) / "armforge-render"  # the floor's texture, written once
     directory.mkdir(parents=True, exist_ok=True)
-    path = str(urdf_file(urdf, directory))
     grippers = {link for link, group in geom_groups(urdf).items() if group == "end_effector"}
     order = [selected] + [i for i in range(len(poses)) if i != selected]
-    arms = [_load_posed(p, path, poses[i]) for i in order]
+    # The arm's URDF lives only while PyBullet loads it, in a folder of this call's own: a service renders
+    # thousands of arms, and a file shared between processes could go while another is about to load it.
+    with tempfile.TemporaryDirectory(prefix="armforge-render-") as scratch:
+        path = str(urdf_file(urdf, scratch))
+        arms = [_load_posed(p, path, poses[i]) for i in order]
     extents = [_link_extent(p, arm) for arm in arms]
     tools = [_tool_frame(p, arm) for arm in arms]
     wanted = {(arm, link) for arm in arms for link in _links_named(p, arm, grippers)}

@@ -252,6 +252,20 @@ def test_tiny_renderer_shows_groups_and_goal(posed: tuple[str, dict[str, float],
         assert mask.sum() > 100, f"tiny renderer: too few {name} pixels"
 
 
+def test_the_tiny_renderer_leaves_no_urdf_behind(posed: tuple[str, dict[str, float], np.ndarray],
+                                                 monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """Each arm's URDF lives in a folder of the render's own and goes with it: only the floor's texture stays."""
+    import tempfile
+
+    urdf, angles, _ = posed
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(backends.here(), "backend", "tiny")
+    for _ in range(2):
+        assert render.render_images(urdf, angles, GOAL, width=160, height=120).backend == "tiny"
+    assert sorted(str(f.relative_to(tmp_path)) for f in tmp_path.rglob("*")) == [
+        "armforge-render", "armforge-render/grid-160x8.png"]
+
+
 def test_importing_the_renderer_loads_no_gl_library() -> None:
     """MuJoCo fixes its GL platform at first import, so importing armforge.render (as a Celery parent does
     before it forks) must not import it; the camera maths needs neither mujoco nor pybullet."""
