@@ -295,6 +295,8 @@ def run_training(settings: Settings, job_id: int) -> str:
     A delivery resumes from the job's checkpoint in the database (worker/checkpoints.py: written by
     whichever worker ran it last) or, when none was stored yet, from one in its own DATA_DIR.
     """
+    from armforge.rl.configs import as_stored  # a row of an older release lacks the fields added since
+
     owner = new_owner()
     if not claim(settings, TrainingJob, job_id, owner):
         return "skipped (not queued, or another delivery holds it)"
@@ -302,7 +304,8 @@ def run_training(settings: Settings, job_id: int) -> str:
         job = session.get(TrainingJob, job_id)
         assert job is not None
         request: dict[str, Any] = {"algorithm": job.algorithm, "catalog": job.catalog, "episodes": job.episodes,
-                   "seed": job.seed, "weights": dict(job.weights), "hyperparameters": dict(job.hyperparameters)}
+                   "seed": job.seed, "weights": dict(job.weights),
+                   "hyperparameters": as_stored(job.algorithm, job.hyperparameters)}
         policy_name, designer_mode, metrics = job.policy_name, job.designer_mode, list(job.metrics or [])
     out_dir = settings.training_dir / f"job-{job_id}"
     from armforge.rl.artifacts import CHECKPOINT_NAME

@@ -516,6 +516,19 @@ RELATED_FIELDS: dict[type[Config], tuple[tuple[str, str], ...]] = {
 """The pairs of fields a rule in `__post_init__` relates (each may lie in its bounds, the pair still
 be refused); the error names the first of the pair. JSON Schema states bounds, not these rules."""
 
+FIELDS_ADDED: dict[type[Config], dict[str, Any]] = {DQNConfig: {"ik_pose_restarts": 10, "overlap_checks": False}}
+"""Fields added to a config after runs were made without them, each with what those runs did (a field added with
+its default off needs no entry: its default is what they did). A checkpoint or a stored complete config without
+such a field is read with this value."""
+
+
+def as_stored(algorithm: str, values: Mapping[str, Any]) -> dict[str, Any]:
+    """A complete config stored before some of its fields existed (a training job's row, written at submission):
+    `values`, with each field added since (`FIELDS_ADDED`) as the runs of its day had it."""
+    cls = CONFIGS.get(algorithm)
+    return {**(FIELDS_ADDED.get(cls, {}) if cls is not None else {}), **values}
+
+
 C = TypeVar("C", bound=Config)
 
 

@@ -56,7 +56,7 @@ from armforge.rl.artifacts import (
     save_checkpoint,
     save_policy,
 )
-from armforge.rl.configs import DQNConfig, make_config
+from armforge.rl.configs import FIELDS_ADDED, DQNConfig, make_config
 from armforge.rl.envs.conditioning import TaskReachSource
 from armforge.rl.envs.modular import VALIDATION_GOALS_M, ModularArmEnv, encode, valid_actions
 from armforge.rl.networks import ConditionedQNet
@@ -522,7 +522,7 @@ def hindsight(episode: Episode, env: Any, her: bool, extra_weights: Sequence[Wei
     return out
 
 
-BEFORE_FIELDS: dict[str, Any] = {"ik_pose_restarts": 10, "overlap_checks": False}
+BEFORE_FIELDS: dict[str, Any] = FIELDS_ADDED[DQNConfig]
 """What a run did before these fields were added (a checkpoint without them was written that way)."""
 
 

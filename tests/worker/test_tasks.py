@@ -138,10 +138,20 @@ def test_a_design_past_its_time_limit_ends_failed_with_the_reason(settings: Sett
     assert run_design(settings, queue_design(settings, registered_policy)) == "succeeded"
 
 
-def queue_training(settings: Settings, episodes: int, **extra: object) -> int:
+def queue_training(settings: Settings, episodes: int, *, complete: bool = True, **extra: object) -> int:
+    """A queued DQN job; its row holds the complete config of `hp`, as the service stores it, unless not
+    `complete` (a row as given: one the service would have refused, or one of an older release)."""
+    import dataclasses
+    import json
+
+    from armforge.rl.configs import DQNConfig, make_config
+
+    hp: dict[str, object] = dict(extra.pop("hp", {}))  # type: ignore[call-overload]
+    if complete:
+        hp = json.loads(json.dumps(dataclasses.asdict(make_config(DQNConfig, hp))))
     with session_scope(settings) as session:
         job = TrainingJob(algorithm="dqn", catalog="hebi-x", episodes=episodes, seed=3,
-                          weights={"joints": 0.025, "mass": 0.1}, hyperparameters=dict(extra.pop("hp", {})),
+                          weights={"joints": 0.025, "mass": 0.1}, hyperparameters=hp,
                           policy_name="trained-dqn", progress={"episode": 0, "total": episodes}, metrics=[], **extra)
         session.add(job)
         session.flush()
@@ -162,7 +172,7 @@ def test_training_registers_a_version_linked_to_its_job(settings: Settings) -> N
 
 
 def test_training_with_a_bad_hyperparameter_fails_with_a_reason(settings: Settings) -> None:
-    job_id = queue_training(settings, 5, hp={"no_such_setting": 1})
+    job_id = queue_training(settings, 5, hp={"no_such_setting": 1}, complete=False)
     assert run_training(settings, job_id) == "failed"
     job = load(settings, TrainingJob, job_id)
     assert job.status == "failed" and "no_such_setting" in (job.error or "")
@@ -206,6 +216,43 @@ def test_a_job_whose_worker_died_resumes_from_its_checkpoint(settings: Settings)
     assert isinstance(job, TrainingJob)
     assert job.resumed_count == 1 and job.attempts == 2 and job.progress and job.progress["episode"] == 30
     assert job.metrics[0]["episode"] > 12  # this attempt started after the checkpoint, not from episode 1
+
+
+def test_a_job_stored_before_fields_were_added_resumes_the_way_it_ran(settings: Settings) -> None:
+    """A job's row holds the complete config of its day. A job queued before an upgrade that added fields
+    (armforge.rl.configs.FIELDS_ADDED) and resumed after it reads them as its day's runs had them, so its
+    checkpoint, written without them, is continued instead of refused as another run's."""
+    import dataclasses
+    import json
+
+    from armforge.rl.artifacts import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
+    from armforge.rl.configs import FIELDS_ADDED, DQNConfig
+    from armforge.rl.training import train
+
+    added = FIELDS_ADDED[DQNConfig]
+    old = {k: v for k, v in json.loads(json.dumps(dataclasses.asdict(DQNConfig(
+        train_every=2, target_update_every=200)))).items() if k not in added}  # the row of an older release
+    job_id = queue_training(settings, 30, hp=old, complete=False)
+    out_dir: Path = settings.training_dir / f"job-{job_id}"
+    train("dqn", catalog="hebi-x", episodes=30, seed=3, out_dir=out_dir, hyperparameters={**old, **added},
+          callback=lambda p: p.episode < 12)
+    path = out_dir / CHECKPOINT_NAME
+    state = load_checkpoint(path)
+    config = json.loads(state["config"])
+    assert {k: config.pop(k) for k in added} == added  # what the older trainer wrote: the fields absent
+    state["config"] = json.dumps(config)
+    save_checkpoint(path, state)
+    with session_scope(settings) as session:
+        session.execute(update(TrainingJob).values(status="running", attempts=1, lease_owner="dead:1:x",
+                                                   heartbeat_at=utcnow() - dt.timedelta(seconds=60)))
+    assert run_training(settings, job_id) == "succeeded"
+    job = load(settings, TrainingJob, job_id)
+    assert isinstance(job, TrainingJob)
+    assert job.resumed_count == 1 and job.progress and job.progress["episode"] == 30
+    with session_scope(settings) as session:
+        version = session.get(PolicyVersion, job.policy_version_id)
+        assert version is not None
+        assert {k: version.meta["hyperparameters"][k] for k in added} == added
 
 
 def test_checkpoints_go_to_the_database_and_a_worker_with_its_own_data_dir_resumes(settings: Settings) -> None:
