@@ -93,6 +93,9 @@ def test_browse_the_gallery_newest_first_filter_and_open(page: Any) -> None:
     page.select_option("#gallery-filter", "")
     page.click(f".tile[data-design='{ids[0]}']")
     page.wait_for_url(f"**/#/designs/{ids[0]}")
+    # The address changes before the hashchange handler fills the page: wait for the title, then read it.
+    page.wait_for_function("t => document.querySelector('#detail-title').textContent === t",
+                           arg=f"Design #{ids[0]}", timeout=10_000)
     assert page.inner_text("#detail-title") == f"Design #{ids[0]}"
 
 
