@@ -745,6 +745,7 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
         condition = layout.condition(env.task, env.weights)
         """What the networks read besides the arm, this episode (one row of each condition field)."""
         temperature = cfg.temperature(episode)
+        steps_per_update = cfg.steps_per_update(episode)
         demo: list[tuple[int, np.ndarray]] = []  # the actions of a demonstration, played from the front
         if demonstrations is not None and episode >= cfg.random_episodes and rng.random() < cfg.demo_share:
             demo = demonstrations.actions(env.task if tasks is not None else Task.single(
@@ -784,7 +785,7 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
             episode_return += float(reward)
             state = next_state
             total_steps += 1
-            if len(learner.buffer) >= cfg.learning_starts and total_steps % cfg.train_every == 0:
+            if len(learner.buffer) >= cfg.learning_starts and total_steps % steps_per_update == 0:
                 learner.update(generator)
         success = bool(info.get("is_success", False))
         if cfg.her:

@@ -148,6 +148,39 @@ def test_a_failing_half_of_a_parallel_update_raises_and_the_other_half_stops() -
     learner.close()
 
 
+def test_gradient_steps_thin_out_from_later_from(tmp_path: Path) -> None:
+    """Before episode `later_from` a gradient step follows every `train_every` environment steps, from it on
+    every `later_train_every`; 0 keeps `train_every` throughout, how runs went before the field. A checkpoint
+    written before the field existed resumes as such a run (FIELDS_ADDED), and is refused under the new default."""
+    import json
+
+    from armforge.rl.artifacts import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
+
+    assert [HybridConfig().steps_per_update(e) for e in (0, 1499, 1500, 9000)] == [2, 2, 4, 4]
+    assert HybridConfig(later_train_every=0).steps_per_update(9000) == 2
+    for later, every in ((3, (2, 3)), (0, (2, 2))):
+        out = tmp_path / str(later)
+        hp = {**TINY, "learning_starts": 1, "later_from": 10, "later_train_every": later}
+        train("hybrid", catalog="hebi-x", episodes=20, seed=0, hyperparameters=hp, out_dir=out)
+        lengths = [json.loads(x)["length"] for x in (out / "metrics.jsonl").read_text().splitlines()
+                   if '"return"' in x]
+        expected, steps = 0, 0
+        for episode, length in enumerate(lengths):
+            k = every[episode >= 10]
+            expected += (steps + length) // k - steps // k
+            steps += length
+        state = load_checkpoint(out / CHECKPOINT_NAME)
+        assert len(lengths) == 20 and state["total_steps"] == steps
+        assert state["learner"]["gradient_steps"] == expected
+    del state["config"]["later_train_every"]  # the 0 run's checkpoint, as a run before the field wrote it
+    save_checkpoint(out / CHECKPOINT_NAME, state)
+    with pytest.raises(ConfigError, match="other hyperparameters"):
+        train("hybrid", catalog="hebi-x", episodes=22, seed=0, out_dir=out, resume=True,
+              hyperparameters={**TINY, "learning_starts": 1, "later_from": 10})
+    train("hybrid", catalog="hebi-x", episodes=22, seed=0, out_dir=out, resume=True, hyperparameters=hp)
+    assert load_checkpoint(out / CHECKPOINT_NAME)["episode"] == 22
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("extra", [None, DEMOS, {**DEMOS, "demo_margin": 0.05}, {**TASKS, **DEMOS}],
                          ids=["plain", "demonstrations", "demonstrated-choices", "tasks"])
