@@ -399,11 +399,11 @@ class _HybridFields:
     """Transitions stored before the first gradient step."""
     train_every: Annotated[int, at_least(1)] = 2
     """Environment steps between gradient steps, before episode `later_from`."""
-    later_train_every: Annotated[int, at_least(0)] = 4
-    """Environment steps between gradient steps from episode `later_from` on; 0: `train_every` throughout. Early
-    learning needs the denser steps (600 episodes with a step every 4 learned about 600 episodes later than with
-    2); after them, a step every 4 learned about as well on the 6,000- and 9,000-episode runs measured, in about
-    0.83 of the wall time (docs/BENCHMARKS.md, "Fewer gradient steps after the first 1,500 episodes")."""
+    later_train_every: Annotated[int, at_least(0)] = 0
+    """Environment steps between gradient steps from episode `later_from` on; 0 (the default): `train_every`
+    throughout. Fewer steps after the start train faster (a 6,000-episode run with 4 from episode 1,500 took 0.83
+    of the time), but learned worse on one of two seeds measured (docs/BENCHMARKS.md, "Fewer gradient steps after
+    the first 1,500 episodes"), so it is not the default."""
     later_from: Annotated[int, at_least(0)] = 1500
     """Episode index (0-based) from which `later_train_every` applies."""
     max_grad_norm: Annotated[float, positive()] = 10.0
@@ -529,8 +529,7 @@ RELATED_FIELDS: dict[type[Config], tuple[tuple[str, str], ...]] = {
 """The pairs of fields a rule in `__post_init__` relates (each may lie in its bounds, the pair still
 be refused); the error names the first of the pair. JSON Schema states bounds, not these rules."""
 
-FIELDS_ADDED: dict[type[Config], dict[str, Any]] = {DQNConfig: {"ik_pose_restarts": 10, "overlap_checks": False},
-                                                    HybridConfig: {"later_train_every": 0}}
+FIELDS_ADDED: dict[type[Config], dict[str, Any]] = {DQNConfig: {"ik_pose_restarts": 10, "overlap_checks": False}}
 """Fields added to a config after runs were made without them, each with what those runs did (a field added with
 its default off needs no entry: its default is what they did). A checkpoint or a stored complete config without
 such a field is read with this value."""

@@ -37,7 +37,7 @@ from armforge.rl.artifacts import (
     save_checkpoint,
     save_policy,
 )
-from armforge.rl.configs import FIELDS_ADDED, SACConfig, make_config
+from armforge.rl.configs import SACConfig, make_config
 from armforge.rl.envs.link_design import LinkDesignEnv
 from armforge.rl.networks import SetEncoder, mlp
 from armforge.rl.optim import FlatAdam, load_adam_state
@@ -480,8 +480,8 @@ def check_resumable(state: Mapping[str, Any], algorithm: str, cfg: Any, seed: in
     if state.get("algorithm") != algorithm:
         raise ConfigError(f"cannot resume: the checkpoint is from {state.get('algorithm')!r}, not {algorithm!r}")
     saved = state.get("config")
-    if isinstance(saved, dict):  # a field added since: its default, or what runs did before it (FIELDS_ADDED)
-        saved = _jsonish(asdict(type(cfg)())) | FIELDS_ADDED.get(type(cfg), {}) | saved
+    if isinstance(saved, dict):  # a field added since was off (its default) in the run that wrote it
+        saved = _jsonish(asdict(type(cfg)())) | saved
     if saved != _jsonish(asdict(cfg)) or int(state.get("seed", -1)) != seed:
         raise ConfigError("cannot resume: the checkpoint was written with other hyperparameters or seed")
 

@@ -150,14 +150,14 @@ def test_a_failing_half_of_a_parallel_update_raises_and_the_other_half_stops() -
 
 def test_gradient_steps_thin_out_from_later_from(tmp_path: Path) -> None:
     """Before episode `later_from` a gradient step follows every `train_every` environment steps, from it on
-    every `later_train_every`; 0 keeps `train_every` throughout, how runs went before the field. A checkpoint
-    written before the field existed resumes as such a run (FIELDS_ADDED), and is refused under the new default."""
+    every `later_train_every`; 0, the default, keeps `train_every` throughout, as runs went before the field, so
+    a checkpoint written before it resumes."""
     import json
 
     from armforge.rl.artifacts import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
 
-    assert [HybridConfig().steps_per_update(e) for e in (0, 1499, 1500, 9000)] == [2, 2, 4, 4]
-    assert HybridConfig(later_train_every=0).steps_per_update(9000) == 2
+    assert [HybridConfig().steps_per_update(e) for e in (0, 1499, 1500, 9000)] == [2, 2, 2, 2]
+    assert [HybridConfig(later_train_every=4).steps_per_update(e) for e in (0, 1499, 1500, 9000)] == [2, 2, 4, 4]
     for later, every in ((3, (2, 3)), (0, (2, 2))):
         out = tmp_path / str(later)
         hp = {**TINY, "learning_starts": 1, "later_from": 10, "later_train_every": later}
@@ -172,12 +172,14 @@ def test_gradient_steps_thin_out_from_later_from(tmp_path: Path) -> None:
         state = load_checkpoint(out / CHECKPOINT_NAME)
         assert len(lengths) == 20 and state["total_steps"] == steps
         assert state["learner"]["gradient_steps"] == expected
-    del state["config"]["later_train_every"]  # the 0 run's checkpoint, as a run before the field wrote it
+    for name in ("later_train_every", "later_from"):  # the 0 run's checkpoint, as a run before the fields wrote it
+        del state["config"][name]
     save_checkpoint(out / CHECKPOINT_NAME, state)
     with pytest.raises(ConfigError, match="other hyperparameters"):
         train("hybrid", catalog="hebi-x", episodes=22, seed=0, out_dir=out, resume=True,
-              hyperparameters={**TINY, "learning_starts": 1, "later_from": 10})
-    train("hybrid", catalog="hebi-x", episodes=22, seed=0, out_dir=out, resume=True, hyperparameters=hp)
+              hyperparameters={**hp, "later_train_every": 4})
+    train("hybrid", catalog="hebi-x", episodes=22, seed=0, out_dir=out, resume=True,
+          hyperparameters={**TINY, "learning_starts": 1})
     assert load_checkpoint(out / CHECKPOINT_NAME)["episode"] == 22
 
 
