@@ -56,7 +56,7 @@ from armforge.rl.artifacts import (
     save_checkpoint,
     save_policy,
 )
-from armforge.rl.configs import FIELDS_ADDED, DQNConfig, make_config
+from armforge.rl.configs import DQNConfig, as_stored, make_config
 from armforge.rl.envs.conditioning import TaskReachSource
 from armforge.rl.envs.modular import VALIDATION_GOALS_M, ModularArmEnv, encode, valid_actions
 from armforge.rl.networks import ConditionedQNet
@@ -522,10 +522,6 @@ def hindsight(episode: Episode, env: Any, her: bool, extra_weights: Sequence[Wei
     return out
 
 
-BEFORE_FIELDS: dict[str, Any] = FIELDS_ADDED[DQNConfig]
-"""What a run did before these fields were added (a checkpoint without them was written that way)."""
-
-
 def train_dqn(*, catalog: str, episodes: int, seed: int, weights: Weights,
               hyperparameters: dict[str, Any] | None, out_dir: Path, callback: Callback | None = None,
               resume: bool = False, command: str | None = None) -> TrainResult:
@@ -586,7 +582,7 @@ class _Run:
         state = load_checkpoint(self.checkpoint_path)
         saved = _saved_config(state)
         if isinstance(saved, dict):  # a field added since had its old value in the run that wrote it
-            saved = _config_json(DQNConfig()) | BEFORE_FIELDS | saved
+            saved = _config_json(DQNConfig()) | as_stored(ALGORITHM, saved)
         if state.get("algorithm") != ALGORITHM or saved != _config_json(self.config) \
                 or state.get("catalog_sha256") != self.cat.sha256 or state.get("seed") != self.seed:
             raise ConfigError(f"cannot resume: {self.checkpoint_path} was written by a different run "

@@ -19,7 +19,7 @@ from armforge.objective import Weights
 from armforge.reach import ReachCache, ReachChecker, evaluate
 from armforge.rl import dqn
 from armforge.rl.artifacts import CHECKPOINT_NAME, load_checkpoint, load_policy, save_checkpoint
-from armforge.rl.configs import DQNConfig
+from armforge.rl.configs import FIELDS_ADDED, DQNConfig
 from armforge.rl.dqn import DQNPolicy, td_target, train_dqn
 from armforge.rl.training import Progress
 
@@ -174,7 +174,7 @@ def test_overlapped_checks_are_deterministic_and_resume_exactly(tmp_path: Path,
 def test_replay_keeps_codes_as_booleans_and_resumes_from_float_checkpoints(tmp_path: Path) -> None:
     """The one-hot codes are stored as booleans (a quarter of the checkpoint's bytes); a checkpoint written
     before, with float32 codes and without the fields added since, resumes to the same weights."""
-    before = dqn.BEFORE_FIELDS  # how runs went before those fields
+    before = FIELDS_ADDED[DQNConfig]  # how runs went before those fields
     straight = _train(tmp_path / "straight", 50, seed=5, **before)
     _train(tmp_path / "split", 25, seed=5, **before)
     path = tmp_path / "split" / CHECKPOINT_NAME
@@ -186,7 +186,7 @@ def test_replay_keeps_codes_as_booleans_and_resumes_from_float_checkpoints(tmp_p
         data[key] = data[key].astype(np.float32)  # what an older trainer wrote
     config = json.loads(state["config"])
     del config["select_goals"], config["select_every"]  # fields it did not have yet (their defaults: off)
-    del config["ik_pose_restarts"], config["overlap_checks"]  # added later: dqn.BEFORE_FIELDS says how it ran
+    del config["ik_pose_restarts"], config["overlap_checks"]  # added later: FIELDS_ADDED says how it ran
     state["config"] = json.dumps(config)
     save_checkpoint(path, state)
     resumed = _train(tmp_path / "split", 50, seed=5, resume=True, **before)
