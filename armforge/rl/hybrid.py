@@ -397,6 +397,10 @@ def state_vector(catalog: Catalog, arrangement: Arrangement, max_modules: int) -
 # --- the learner --------------------------------------------------------------------------------------
 
 
+class _HalfFailed(RuntimeError):
+    """Handed to one half of an update in place of a value when the other half failed."""
+
+
 class _Learner:
     """The DQN, its target, the SAC learner, and the shared replay; `update` is one joint step (H1-H5)."""
 
@@ -434,12 +438,14 @@ class _Learner:
     def update(self, generator: torch.Generator) -> None:
         """One joint step (H1-H5) on one batch, in two halves that touch disjoint networks and optimisers.
 
-        The DQN's half (this thread) computes the bootstrap target y (H1) and the H3 target from the actor and
-        the critic targets, hands both over, then takes the DQN's step (H2, H3). The SAC's half (with
-        `parallel`, on a second thread, which torch's matrix products let run beside this one) takes the
-        critics' step on y (H4), then, once the H3 target is read, the actor's and temperature's (H5) and the
-        critic targets' Polyak step. Every tensor operation is the sequential step's, each on one torch thread,
-        so both ways give the same tensors bit for bit (tests/core/test_hybrid.py).
+        The SAC's half (with `parallel`, on a second thread, which torch's matrix products let run beside this
+        one) first computes the actor's greedy links for the H3 target and hands them over. The DQN's half (this
+        thread) meanwhile computes the bootstrap target y (H1) and hands it over, then the H3 target from those
+        links and the critic targets, then takes the DQN's step (H2, H3). The SAC's half takes the critics' step on
+        y (H4), the actor's and temperature's (H5) and, once the H3 target is read, the critic targets' Polyak
+        step. Every tensor operation is the sequential step's, each on one torch thread, so both ways give the
+        same tensors bit for bit (tests/core/test_hybrid.py); the greedy links moved to the SAC's thread because
+        the DQN's half was the longer one (py-spy, 1,200 episodes: 36.8 s against 29.5 s).
         """
         cfg, link = self.cfg, self.layout.link_index
         batch = {k: torch.from_numpy(v) for k, v in self.buffer.sample(cfg.batch_size).items()}
@@ -457,17 +463,28 @@ class _Learner:
             states, shown = self._demonstrated(self.demos)
             imitate = link_imitation(states, shown["u"], cfg.demo_imitation, self.twist_span)
         targets: Future[torch.Tensor] = Future()
+        greedy_links: Future[torch.Tensor] = Future()
         link_values: Future[torch.Tensor] = Future()
 
+        def greedy() -> None:
+            with torch.no_grad():  # (grad mode is per thread)
+                greedy_links.set_result(self.sac.actor.greedy(x))  # the H3 target's links, before H5 moves the actor
+
         def sac_half() -> None:
+            if not greedy_links.done():
+                try:
+                    greedy()
+                except BaseException:
+                    greedy_links.set_exception(_HalfFailed("the SAC's half of the update failed"))
+                    raise
             target = targets.result()
             if any_link:
                 self.losses["critic_loss"] = self.sac.update_critic(subset(x, is_link), batch["u"][is_link],
                                                                     target[is_link])            # H4
-            link_values.result()  # read by the DQN's half from the actor and critic targets before this step
             if any_valid:
                 self.losses["actor_loss"], self.losses["alpha"] = self.sac.update_actor(
                     subset(x, link_valid), generator, imitate)                                 # H5
+            link_values.result()  # read by the DQN's half from the critic targets before their Polyak step
             self.sac.update_targets()
 
         sac_done = self._other_core().submit(sac_half) if self.parallel else None
@@ -479,7 +496,9 @@ class _Learner:
                 # No return exceeds the reach reward: clipping at 1 stops the max over modules inflating values.
                 next_value = self.q_target(x_next).gather(1, choice).squeeze(1).clamp(max=1.0)
                 targets.set_result(batch["reward"] + cfg.gamma * (1.0 - batch["done"]) * next_value)  # H1
-                link_values.set_result(self.sac.critic_target.min_q(x, self.sac.actor.greedy(x)))  # H3 target
+                if sac_done is None:
+                    greedy()
+                link_values.set_result(self.sac.critic_target.min_q(x, greedy_links.result()))  # H3 target
             if sac_done is None:
                 sac_half()
             target, link_value = targets.result(), link_values.result()
@@ -496,15 +515,16 @@ class _Learner:
                                                                      shown["action"], cfg.demo_margin)
             self.q_opt.zero_grad()
             loss.backward()
-            nn.utils.clip_grad_norm_(self.q_net.parameters(), cfg.max_grad_norm)
-            self.q_opt.step()
+            self.q_opt.step(cfg.max_grad_norm, norm_of_norms=True)  # clip_grad_norm_'s clip, bit for bit
             self.losses["dqn_loss"] = float(loss.detach())
-        except BaseException:
-            if sac_done is not None:  # let the SAC's half stop too, if it waits for a target, then raise this
+        except BaseException as failure:
+            if sac_done is not None:  # let the SAC's half stop too, if it waits for a target, then raise the cause
                 for handed in (targets, link_values):
                     if not handed.done():
-                        handed.set_exception(RuntimeError("the DQN's half of the update failed"))
-                sac_done.exception()
+                        handed.set_exception(_HalfFailed("the DQN's half of the update failed"))
+                cause = sac_done.exception()
+                if isinstance(failure, _HalfFailed) and cause is not None:
+                    raise cause from None
             raise
         if sac_done is not None:
             sac_done.result()

@@ -42,6 +42,9 @@ class FlatAdam:
         self.exp_avg = torch.zeros(total)
         self.exp_avg_sq = torch.zeros(total)
         self._grad = torch.zeros(total)
+        self._grad_views = [self._grad[o:o + p.numel()].view_as(p) for o, p in zip(
+            _offsets(self.params), self.params, strict=True)]
+        """Each parameter's part of `_grad`, for the norm-of-norms clip."""
         self._denom = torch.zeros(total)
         """Work tensors the size of the parameters, written in place every step: a fresh tensor of this size
         is a fresh allocation (page faults, measured ~4x the cost of its sqrt), the same arithmetic either way."""
@@ -51,13 +54,25 @@ class FlatAdam:
         for p in self.params:
             p.grad = None
 
-    def step(self, max_grad_norm: float | None = None) -> None:
-        """One Adam step on the current gradients (missing ones count as 0), clipped to `max_grad_norm`."""
+    def step(self, max_grad_norm: float | None = None, *, norm_of_norms: bool = False) -> None:
+        """One Adam step on the current gradients (missing ones count as 0), clipped to `max_grad_norm`.
+
+        The clip scales by max_grad_norm / (|g| + 1e-6), at most 1. |g| is the norm of the flat gradient, or with
+        `norm_of_norms` the norm of the parameters' gradient norms, each over the parameters that have a gradient:
+        `nn.utils.clip_grad_norm_`'s arithmetic bit for bit (tests/core/test_optim.py), in a few operations on the
+        flat gradient instead of its per-parameter bookkeeping.
+        """
         with torch.no_grad():
             grad = torch.cat([p.grad.reshape(-1) if p.grad is not None else torch.zeros(p.numel())
                               for p in self.params], out=self._grad)
             if max_grad_norm is not None:
-                grad.mul_((max_grad_norm / (grad.norm() + 1e-6)).clamp(max=1.0))
+                if norm_of_norms:
+                    norms = torch._foreach_norm([v for v, p in zip(self._grad_views, self.params, strict=True)
+                                                 if p.grad is not None], 2.0)
+                    norm = torch.linalg.vector_norm(torch.stack(norms), 2.0)
+                else:
+                    norm = grad.norm()
+                grad.mul_((max_grad_norm / (norm + 1e-6)).clamp(max=1.0))
             beta1, beta2 = self.betas
             self.steps += 1
             self.exp_avg.lerp_(grad, 1.0 - beta1)
@@ -78,6 +93,15 @@ class FlatAdam:
         self.exp_avg.copy_(state["exp_avg"])
         self.exp_avg_sq.copy_(state["exp_avg_sq"])
         self.steps = int(state["steps"])
+
+
+def _offsets(params: list[torch.Tensor]) -> list[int]:
+    """Where each parameter starts in the flat tensor."""
+    offsets, offset = [], 0
+    for p in params:
+        offsets.append(offset)
+        offset += p.numel()
+    return offsets
 
 
 def load_adam_state(opt: FlatAdam, state: Mapping[str, Any]) -> None:

@@ -133,7 +133,8 @@ def test_a_failing_half_of_a_parallel_update_raises_and_the_other_half_stops() -
         except RuntimeError as exc:
             outcome.append(exc)
 
-    for network, method in ((learner.q_target, "forward"), (learner.sac, "update_critic")):
+    for network, method in ((learner.q_target, "forward"), (learner.sac.actor, "greedy"),
+                            (learner.sac, "update_critic")):
         outcome: list[BaseException] = []
         setattr(network, method, broken)
         thread = threading.Thread(target=step, args=(outcome,), daemon=True)

@@ -88,3 +88,35 @@ def test_moments_at_zero_and_subnormal_step_as_torch_adam() -> None:
     plain = torch.sqrt(v).div_(math.sqrt(1.0 - 0.999 ** flat.steps)).add_(1e-8)  # the textbook denominator
     assert torch.equal(flat._denom, plain)
     assert _same(ours, theirs)
+
+
+def test_the_norm_of_norms_clip_is_clip_grad_norm_s() -> None:
+    """`step(max_grad_norm, norm_of_norms=True)` clips as `nn.utils.clip_grad_norm_` does before torch's Adam, bit
+    for bit, a parameter without a gradient (an unused layer) left out of the norm as torch leaves it out; the
+    flat norm (the DQN's clip) rounds differently."""
+
+    def run(clip: str) -> nn.Sequential:
+        net = _net(5)
+        unused = nn.Linear(3, 2)  # in the optimiser, never in the loss: its grad stays None
+        params = [*net.parameters(), *unused.parameters()]
+        flat = FlatAdam(params, lr=1e-3) if clip != "torch" else None
+        reference = torch.optim.Adam(params, lr=1e-3, foreach=True) if clip == "torch" else None
+        gen = torch.Generator().manual_seed(6)
+        for _ in range(40):
+            x = torch.randn(16, 7, generator=gen) * 30.0  # large gradients: the clip scales every step
+            for p in params:
+                p.grad = None
+            loss = (net(x) ** 2).mean()
+            loss.backward()
+            if reference is not None:
+                norm = nn.utils.clip_grad_norm_(params, 0.7)
+                assert float(norm) > 0.7
+                reference.step()
+            else:
+                flat.step(0.7, norm_of_norms=clip == "norm of norms")  # type: ignore[union-attr]
+        assert unused.weight.grad is None
+        return net
+
+    theirs = run("torch")
+    assert _same(run("norm of norms"), theirs)
+    assert not _same(run("flat"), theirs)
