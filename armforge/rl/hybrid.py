@@ -786,9 +786,13 @@ def _train(*, catalog: str, episodes: int, seed: int, weights: Weights, hyperpar
                 x = layout.inputs(state, condition)
                 with torch.no_grad():
                     q = learner.q_net(x)[0].double().numpy()[valid]
-                    u = learner.sac.actor.sample(x, generator)[0][0].double().numpy()
                 probs = np.exp((q - q.max()) / temperature)
                 k = int(valid[rng.choice(len(valid), p=probs / probs.sum())])
+                with torch.no_grad():
+                    if k == layout.link_index:
+                        u = learner.sac.actor.sample(x, generator)[0][0].double().numpy()
+                    else:  # u is unused (zeros below): only the draws a sample makes, so the generator moves as before
+                        learner.sac.actor.noise(1, generator)
             if k != layout.link_index:
                 u = np.zeros(2)
             values = to_bounds(u, env.variable_low, env.variable_high)

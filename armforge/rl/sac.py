@@ -128,13 +128,18 @@ class Actor(nn.Module):
         """(u (B, d) in (-1, 1), log pi(u | s) (B,)) by the reparameterisation trick."""
         mean, log_std = self(x)
         std = log_std.exp()
-        noise = torch.randn(mean.shape, generator=generator)
+        noise = self.noise(mean.shape[0], generator)
         pre = mean + std * noise
         u = torch.tanh(pre)
         log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(dim=1)
         # change of variables through tanh: log|du/dpre| = log(1 - tanh^2), written stably
         log_prob = log_prob - (2 * (math.log(2) - pre - nn.functional.softplus(-2 * pre))).sum(dim=1)
         return u, log_prob
+
+    def noise(self, batch: int, generator: torch.Generator) -> torch.Tensor:
+        """The standard normal draws (batch, d) `sample` makes: a caller that will not use a sample's u can draw
+        just these, and leaves `generator` where the sample would have."""
+        return torch.randn((batch, self.mean.out_features), generator=generator)
 
     def greedy(self, x: Inputs) -> torch.Tensor:
         """The deterministic action tanh(mean), (B, d) in (-1, 1)."""

@@ -50,6 +50,20 @@ def test_bounds_round_trip_and_squashed_samples_stay_inside() -> None:
     assert torch.all(u.abs() < 1) and torch.all(torch.isfinite(log_prob))
 
 
+def test_the_actor_s_noise_is_what_a_sample_draws() -> None:
+    """`Actor.noise(batch)` draws what `sample` draws for that batch and leaves the generator where `sample` does:
+    the hybrid's trainer draws only the noise for steps whose u it will not use, and its tensors stay the same."""
+    learner = new_relaxed_learner(SACConfig(links=2), seed=0)
+    x = relaxed_inputs(np.random.default_rng(1).random((3, 7)), np.zeros((3, 2)), np.full((3, 2), 0.5), 2)
+    sampled, drawn = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
+    with torch.no_grad():
+        u, _ = learner.actor.sample(x, sampled)
+        noise = learner.actor.noise(3, drawn)
+        mean, log_std = learner.actor(x)
+    assert torch.equal(sampled.get_state(), drawn.get_state())
+    torch.testing.assert_close(u, torch.tanh(mean + log_std.exp() * noise), rtol=0, atol=0)
+
+
 def test_per_type_preprocessing_gives_equal_size_features_and_zeros_for_other_types() -> None:
     encoder = VariableEncoder((2, 3), slots=4, feature_size=5)
     variables = torch.randn(1, 4, 3)
