@@ -42,8 +42,8 @@ class FlatAdam:
         self.exp_avg = torch.zeros(total)
         self.exp_avg_sq = torch.zeros(total)
         self._grad = torch.zeros(total)
-        self._grad_views = [self._grad[o:o + p.numel()].view_as(p) for o, p in zip(
-            _offsets(self.params), self.params, strict=True)]
+        self._grad_views = [g.view_as(p) for g, p in zip(
+            self._grad.split([p.numel() for p in self.params]), self.params, strict=True)]
         """Each parameter's part of `_grad`, for the norm-of-norms clip."""
         self._denom = torch.zeros(total)
         """Work tensors the size of the parameters, written in place every step: a fresh tensor of this size
@@ -93,15 +93,6 @@ class FlatAdam:
         self.exp_avg.copy_(state["exp_avg"])
         self.exp_avg_sq.copy_(state["exp_avg_sq"])
         self.steps = int(state["steps"])
-
-
-def _offsets(params: list[torch.Tensor]) -> list[int]:
-    """Where each parameter starts in the flat tensor."""
-    offsets, offset = [], 0
-    for p in params:
-        offsets.append(offset)
-        offset += p.numel()
-    return offsets
 
 
 def load_adam_state(opt: FlatAdam, state: Mapping[str, Any]) -> None:
