@@ -242,6 +242,11 @@ def train_peer(name: str, catalog: str | Catalog = "hebi-x", *, episodes: int = 
     env = training_env(cat)
     try:
         model = make_model(name, env, seed, config)
+        # A logger that writes nowhere: without one, every `learn` makes an empty folder in the temporary
+        # directory (SB3's default logger, /tmp/SB3-<date>), and tests and benches train many peers.
+        from stable_baselines3.common.logger import Logger
+
+        model.set_logger(Logger(folder=None, output_formats=[]))
         log = TrainingLog()
         load_before = os.getloadavg()[0]
         t0, c0 = time.perf_counter(), time.process_time()

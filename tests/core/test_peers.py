@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -100,9 +101,16 @@ def test_peer_names_are_checked() -> None:
 
 
 @pytest.mark.parametrize("name", PEERS)
-def test_a_peer_trains_for_its_episodes_and_designs_valid_arms(name: str, tmp_path: Path) -> None:
+def test_a_peer_trains_for_its_episodes_and_designs_valid_arms(name: str, tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch) -> None:
     catalog = load_catalog("hebi-x")
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # where SB3's default logger would make its folder
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
     model, summary = train_peer(name, catalog, episodes=12, seed=0)
+    # no folder of SB3's default logger is left in the temporary directory (torch may keep its own caches there)
+    assert [p.name for p in scratch.iterdir() if p.name.startswith("SB3-")] == []
     assert summary["episodes"] == 12  # the budget counts episodes, not steps
     assert summary["steps"] >= 12 and summary["wall_s"] >= 0
     if name != SB3_DQN:
