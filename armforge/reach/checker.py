@@ -50,6 +50,7 @@ from armforge.goal import Goal, quaternion_from_rotation
 from armforge.reach.chain import Chain
 from armforge.reach.feasibility import (
     GRAVITY_M_S2,
+    SELF_COLLISION,
     BodyModel,
     Feasibility,
     ObstacleBody,
@@ -154,6 +155,8 @@ class _Body:
     ee_link: int
     model: BodyModel | None = None
     """Built on the first feasibility check of this body (arms that never reach never pay for it)."""
+    rough: BodyModel | None = None
+    """The model without the home-pose exclusions (`build_body_model(exclusions=False)`), for `is_feasible`."""
     chain: Chain | None = None
     """The numpy chain of the orientation stage, built on the first goal with an orientation requirement."""
 
@@ -505,6 +508,36 @@ class ReachChecker:
         angles = joint_angles or {}
         q = np.array([angles.get(name, 0.0) for name in body.joint_names], dtype=float)
         return self._judge(body, arrangement, q, joint_ratings_nm(arrangement), task, obstacles=obstacles)
+
+    def is_feasible(self, arrangement: Arrangement, joint_angles: dict[str, float] | None,
+                    task: Task | Goal) -> bool:
+        """`feasibility(arrangement, joint_angles, task).feasible`, the same answer, judged more cheaply for a
+        body whose full model is not built yet: first with the model that keeps every pair (no home-pose
+        distance queries, `build_body_model(exclusions=False)`), which can only refuse more poses. A pose it
+        passes is feasible. One it refuses for torque, the floor or an obstacle is not (those checks do not
+        depend on the pairs). One it refuses for a self-collision is feasible if it is the home pose (the full
+        model's pairs are exactly those not touching there) and is judged again in full otherwise. (The
+        terminal reach check of a training episode that misses judges its closest pose this way, for
+        hindsight: in 1,500 hybrid episodes, 876 of 894 without the full model.)"""
+        task = as_task(task)
+        body = self._arm_body(arrangement)
+        if body.model is None:
+            p = self._p()
+            if body.rough is None:
+                names = [link_name(i, m) for i, m in enumerate(arrangement.modules)]
+                body.rough = build_body_model(p, body.body_id, names, body.joint_indices, body.ee_link,
+                                              exclusions=False)
+            obstacles = self._obstacle_bodies(task)
+            angles = joint_angles or {}
+            q = np.array([angles.get(name, 0.0) for name in body.joint_names], dtype=float)
+            self._set_pose(body, q)
+            verdict = check_pose(p, body.body_id, body.rough, q, body.joint_names, joint_ratings_nm(arrangement),
+                                 task, body.ee_link, self._floor, complete=False, obstacles=obstacles)
+            if verdict.reason is None or not verdict.reason.startswith(SELF_COLLISION):
+                return verdict.feasible
+            if not np.any(q):
+                return True
+        return self.feasibility(arrangement, joint_angles, task).feasible
 
     def _judge(self, body: _Body, arrangement: Arrangement, q: np.ndarray, ratings: np.ndarray,
                task: Task, *, complete: bool = True, obstacles: list[ObstacleBody] | None = None) -> Feasibility:

@@ -51,6 +51,10 @@ CLEARANCE_RANGE_M = 0.05
 _FAR_M = 10.0
 _PROBE_ANGLES_RAD = (1.1, 2.3, -2.0, -0.7)
 
+SELF_COLLISION = "self-collision"
+"""How the reason of a pose refused for a self-collision begins (torque, floor and obstacle refusals begin
+"torque", "floor" and "obstacle")."""
+
 
 def rating_nm(module: Module) -> float:
     """The torque (N m) an actuator may hold continuously: its continuous rating (the catalog requires one
@@ -109,10 +113,13 @@ class BodyModel:
 
 
 def build_body_model(p: Any, body_id: int, slot_names: Sequence[str], joint_indices: Sequence[int],
-                     tool_link: int) -> BodyModel:
+                     tool_link: int, *, exclusions: bool = True) -> BodyModel:
     """The BodyModel of a loaded arm; `slot_names`: the URDF link name of each module, base to tip.
 
-    Leaves the body in the home pose (every joint at zero).
+    exclusions: False leaves out the home-pose distance queries that find neighbours (c) and the pairs of
+    constant distance, and keeps every pair of (a) and (b)'s rule: a superset of the pairs, so a pose that
+    passes with this model passes with the full one (the same queries, and more), and one that fails may
+    not. Leaves the body in the home pose (every joint at zero).
     """
     by_name = {p.getJointInfo(body_id, j)[12].decode(): j for j in range(p.getNumJoints(body_id))}
     links = np.array([by_name[name] for name in slot_names], dtype=int)
@@ -127,13 +134,16 @@ def build_body_model(p: Any, body_id: int, slot_names: Sequence[str], joint_indi
         points = p.getClosestPoints(body_id, body_id, _FAR_M, linkIndexA=int(links[a]), linkIndexB=int(links[b]))
         return min((float(pt[8]) for pt in points), default=_FAR_M)
 
-    boxes = {int(i): p.getAABB(body_id, int(links[i])) for i in shaped}
+    boxes = {int(i): p.getAABB(body_id, int(links[i])) for i in shaped} if exclusions else {}
     pairs = []
     constant = CLEARANCE_RANGE_M
     for a_pos, a in enumerate(shaped):
         for b in shaped[a_pos + 1:]:
             if b - a < 2 or segments[a] == segments[b]:
                 continue  # chain neighbours and rigidly joined modules
+            if not exclusions:
+                pairs.append((int(a), int(b)))
+                continue
             gap = _box_gap(boxes[int(a)], boxes[int(b)])  # a lower bound on their distance: skip queries
             home = distance(int(a), int(b)) if gap < CLEARANCE_RANGE_M else _FAR_M
             if home < CONTACT_SLACK_M:
@@ -269,6 +279,6 @@ def _clearance(p: Any, body_id: int, model: BodyModel, floor: bool, floor_id: in
                 if not complete:
                     break
         if overlap[1] >= 0 and reason is None:
-            reason = (f"self-collision: {model.link_names[overlap[1]]} and {model.link_names[overlap[2]]} "
+            reason = (f"{SELF_COLLISION}: {model.link_names[overlap[1]]} and {model.link_names[overlap[2]]} "
                       f"overlap by {-overlap[0] * 1000:.1f} mm")
     return clearance, reason

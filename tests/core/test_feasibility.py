@@ -222,3 +222,23 @@ def test_an_infeasible_pose_is_a_value_and_json_ready(checker):
     result = checker.feasibility(sideways, None, Task.single((0, 0, 0), payload_kg=10.0))
     assert not result.feasible and result.reason.startswith("torque: slot2_X5-1_joint")
     assert set(result.to_json()) == {"feasible", "reason", "torque_nm", "torque_ratio", "clearance_m"}
+
+
+def test_is_feasible_gives_feasibility_s_answer_whether_or_not_it_builds_the_full_model():
+    """`is_feasible` first judges with every pair kept (no home-pose exclusions) and judges in full only a pose
+    other than the home pose that this check refuses for a self-collision: its answer must be
+    `feasibility(...).feasible` for every arm and pose, home or not, with and without the floor, and each of its
+    ways must occur (passed, refused without the full model, judged in full)."""
+    rng = np.random.default_rng(11)
+    decided = {"passed": 0, "refused": 0, "in full": 0}
+    with ReachChecker() as quick, ReachChecker() as full:
+        for k in range(300):
+            arm = random_arm(HEBI, rng)  # a new body each time, so the quick checker has no full model yet
+            home = k % 3 == 0
+            q = None if home else angles(arm, rng.uniform(-math.pi, math.pi, arm.n_joints))
+            task = Task.single((0, 0, 0), floor=bool(k % 2))
+            expected = full.feasibility(arm, q, task).feasible
+            assert quick.is_feasible(arm, q, task) == expected, (arm.names, q, task.floor)
+            way = "in full" if quick._arm_body(arm).model is not None else "passed" if expected else "refused"
+            decided[way] += 1
+    assert min(decided.values()) > 0, decided

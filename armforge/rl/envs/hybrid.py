@@ -203,5 +203,5 @@ class HybridArmEnv(DesignOutcome, gym.Env[Any, Any]):
             return condition_observation(state, self.condition, self._poses, self.goal_conditioned)
         goal = self.goal.astype(np.float32)
         if self.goal_conditioned:
-            return {"observation": state, "achieved_goal": self._achieved.astype(np.float32), "desired_goal": goal}
+            return {"observation": state, "achieved_goal": self._achieved_m().astype(np.float32), "desired_goal": goal}
         return np.concatenate([state, goal])

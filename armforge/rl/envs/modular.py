@@ -87,7 +87,8 @@ class DesignOutcome:
     reach: ReachCache
     max_modules: int
     _poses: np.ndarray
-    _achieved: np.ndarray
+    _achieved: np.ndarray | None
+    """The tool position the last step achieved (3,) m; None: the zero pose of the arm, not computed yet."""
     _achieved_feasible: bool
 
     def _outcome(self, info: dict[str, Any]) -> tuple[float, bool]:
@@ -109,7 +110,15 @@ class DesignOutcome:
 
         NaN (3,) once the arm is finished in a pose that is not feasible: no goal counts as reached there.
         """
-        return hindsight_position(self._achieved, self._achieved_feasible)
+        return hindsight_position(self._achieved_m(), self._achieved_feasible)
+
+    def _achieved_m(self) -> np.ndarray:
+        """The tool position the last step achieved (3,) m: the reach check's once an end-effector ends the arm,
+        else the zero pose of the arm so far, computed when first asked (a trainer that reads only the state
+        asks once per episode, for hindsight)."""
+        if self._achieved is None:
+            self._achieved = end_effector_position(self.arrangement)
+        return self._achieved
 
     @property
     def achieved_poses(self) -> np.ndarray:
@@ -228,7 +237,7 @@ class ModularArmEnv(DesignOutcome, gym.Env[Any, np.int64]):
             return condition_observation(onehot, self.condition, self._poses, self.goal_conditioned)
         goal = self.goal.astype(np.float32)
         if self.goal_conditioned:
-            return {"observation": onehot, "achieved_goal": self._achieved.astype(np.float32),
+            return {"observation": onehot, "achieved_goal": self._achieved_m().astype(np.float32),
                     "desired_goal": goal}
         return np.concatenate([onehot, goal])
 
@@ -301,7 +310,7 @@ def achieved_pose_feasible(checker: ReachChecker, arrangement: Arrangement, resu
         return result.feasibility.feasible
     if not in_goal_box(result.end_effector_m):
         return False
-    return checker.feasibility(arrangement, result.joint_angles, task).feasible
+    return checker.is_feasible(arrangement, result.joint_angles, task)
 
 
 def hindsight_position(achieved_m: np.ndarray, feasible: bool) -> np.ndarray:
@@ -319,8 +328,9 @@ def episode_goal(options: Mapping[str, Any] | None, fixed: Goal | None, rng: np.
 
 
 def terminal_outcome(arrangement: Arrangement, task: Task, reach: ReachCache, max_modules: int,
-                     info: dict[str, Any]) -> tuple[float, bool, np.ndarray]:
-    """(terminal reward of eq. 9, terminated, achieved tool position m) after a module was appended.
+                     info: dict[str, Any]) -> tuple[float, bool, np.ndarray | None]:
+    """(terminal reward of eq. 9, terminated, achieved tool position m) after a module was appended; the
+    position is None where it is the arm's zero pose (`end_effector_position`, left to whoever asks for it).
 
     reach(A', T) (within tolerance and feasible) when the last module is an end-effector; -1 when the
     arm is full without one; else 0. Records the terminal kind, the reach figures and whether the
@@ -334,11 +344,10 @@ def terminal_outcome(arrangement: Arrangement, task: Task, reach: ReachCache, ma
                     achieved_feasible=achieved_pose_feasible(reach.checker, arrangement, result, task),
                     reason=result.reason)
         return (1.0 if result.reached else 0.0), True, achieved
-    achieved = end_effector_position(arrangement)
     if len(arrangement) >= max_modules:
         info.update(terminal="full", is_success=False)
-        return -1.0, True, achieved
-    return 0.0, False, achieved
+        return -1.0, True, None
+    return 0.0, False, None
 
 
 def conditioned_outcome(arrangement: Arrangement, task: Task, screened: TaskReachSource, max_modules: int,
