@@ -93,7 +93,16 @@ from armforge.rl.tasks import (
     task_mix,
     weight_features,
 )
-from armforge.rl.training import METRICS_NAME, Callback, MetricsLog, Progress, RecentStats, Timer, TrainResult
+from armforge.rl.training import (
+    LOADED_ARMS,
+    METRICS_NAME,
+    Callback,
+    MetricsLog,
+    Progress,
+    RecentStats,
+    Timer,
+    TrainResult,
+)
 from armforge.rl.vector import Episode
 from armforge.rl.vector import Step as EpisodeStep
 from armforge.task import MAX_GOALS, Task
@@ -102,11 +111,6 @@ ALGORITHM = "hybrid"
 PARALLEL = len(os.sched_getaffinity(0)) > 1
 """Whether a learner runs the SAC's half of each update on a second thread (`_Learner.update`): where this
 process may use more than one core. Either way the update computes the same tensors."""
-LOADED_ARMS = 8
-"""How many arms a training run's reach checker keeps loaded in PyBullet (`ReachChecker.max_bodies`; 64 by
-default): a continuous link makes nearly every arm new, and each body in PyBullet's world makes every pose reset
-of the others dearer (measured in a run's checks: 15 us with one body loaded, ~100 us with 57). The answers are
-the same either way; the outcomes of 1,500 episodes, replayed, took 12.3 s with 64 and 10.1 s with 8."""
 CONDITIONED_INPUTS = ["arrangement", "goal", "weights"]
 """What a hybrid trained with `sample_weights` reads (artifact metadata "inputs"); older ones read no weights."""
 TASK_INPUTS = ["arrangement", "task"]

@@ -52,6 +52,7 @@ from armforge.reach.cache import CacheKey
 from armforge.reach.feasibility import Feasibility
 from armforge.reach.task_result import TaskReach
 from armforge.rl.envs.conditioning import ScreenedReach, zero_pose_miss
+from armforge.rl.training import LOADED_ARMS
 from armforge.task import Task, as_task
 
 ENV_SWITCH = "ARMFORGE_REACH_PROCESS"
@@ -401,7 +402,7 @@ def local_source(*, settings: IKSettings, tolerance_m: float) -> ScreenedReach:
     """The `ScreenedReach` of a training run, in this process."""
     from armforge.reach import ReachChecker
 
-    checker = ReachChecker(settings=settings)
+    checker = ReachChecker(settings=settings, max_bodies=LOADED_ARMS)
     return ScreenedReach(ReachCache(checker, tolerance_m=tolerance_m, skip_beyond_reach=True))
 
 
@@ -422,7 +423,7 @@ def _serve(requests: IO[bytes], answers: IO[bytes]) -> None:
         try:
             if kind == "init":
                 catalog = message[1]
-                checker = ReachChecker(settings=message[2])
+                checker = ReachChecker(settings=message[2], max_bodies=LOADED_ARMS)
                 value: Any = None
             elif kind == "check":
                 arrangement, task = Arrangement(catalog, message[1]), message[2]
