@@ -46,8 +46,9 @@ LOADED_ARMS = 8
 the hybrid's checker and the DQN's reach process). Each body in PyBullet's world makes every pose reset of the
 others dearer (timed in a hybrid run's checks: 15 us with one body loaded, ~100 us with 57), while keeping few
 costs few loads again: a hybrid run's arms are nearly all new (continuous links), and a DQN run, whose arms
-repeat, still ran faster with 8. The answers are the same either way: the outcomes of 1,500 hybrid episodes, replayed, took 12.3 s
-with 64 and 10.1 s with 8; a 3,500-episode DQN run took 0.93 of its time (docs/BENCHMARKS.md)."""
+repeat, still ran faster with 8. The answers are the same either way: the outcomes of 1,500 hybrid episodes,
+replayed, took 12.3 s with 64 and 10.1 s with 8; a 3,500-episode DQN run took 0.93 of its time
+(docs/BENCHMARKS.md)."""
 
 METRICS_NAME = "metrics.jsonl"
 
