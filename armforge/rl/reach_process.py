@@ -297,6 +297,10 @@ class _RemoteChecker:
         verdict: Feasibility = _take(self.verdicts, key, lambda: self.ask_feasibility(arrangement, joint_angles, task))
         return verdict
 
+    def is_feasible(self, arrangement: Arrangement, joint_angles: dict[str, float] | None, task: Task | Goal) -> bool:
+        """`ReachChecker.is_feasible`: the child's verdict (judged in full, often already with the check)."""
+        return self.feasibility(arrangement, joint_angles, task).feasible
+
     def close(self) -> None:
         for child in self.children:
             child.close()

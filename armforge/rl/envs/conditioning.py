@@ -139,7 +139,7 @@ def pose_feasible(reach: ScreenedReach, arrangement: Arrangement, result: ReachR
         return result.feasibility.feasible
     if not in_goal_box(result.end_effector_m):
         return False
-    return bool(reach.checker.feasibility(arrangement, result.joint_angles, task).feasible)
+    return bool(reach.checker.is_feasible(arrangement, result.joint_angles, task))
 
 
 def task_outcome(arrangement: Arrangement, task: Task, reach: TaskReachSource, info: dict[str, Any]) -> float:
