@@ -27,13 +27,6 @@ from armforge.rl.envs.modular import terminal_outcome
 from armforge.task import Task
 
 
-def module_spec(module: dict[str, Any]) -> str | tuple[str, tuple[float, float]]:
-    """A metrics record's module as `Arrangement.from_names` takes it (a link with its extension and twist)."""
-    if "extension_m" in module:
-        return module["name"], (module["extension_m"], module["twist_rad"])
-    return str(module["name"])
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("metrics", type=Path, help="a training run's metrics.jsonl")
@@ -42,7 +35,7 @@ def main() -> None:
     args = p.parse_args()
     catalog = load_catalog(args.catalog)
     records = [json.loads(line) for line in args.metrics.read_text().splitlines() if '"return"' in line]
-    episodes = [(Arrangement.from_names(catalog, [module_spec(m) for m in r["arrangement"]]),
+    episodes = [(Arrangement.from_json(catalog, r["arrangement"]),
                  Task.single(tuple(r["goal_m"]), tolerance_m=DEFAULT_TOLERANCE_M)) for r in records]
     outcomes = []
     with ReachChecker(max_bodies=args.max_bodies) as checker:

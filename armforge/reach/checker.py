@@ -505,9 +505,8 @@ class ReachChecker:
         task = as_task(task)
         body = self._arm_body(arrangement)
         obstacles = self._obstacle_bodies(task)
-        angles = joint_angles or {}
-        q = np.array([angles.get(name, 0.0) for name in body.joint_names], dtype=float)
-        return self._judge(body, arrangement, q, joint_ratings_nm(arrangement), task, obstacles=obstacles)
+        return self._judge(body, arrangement, _angles(body, joint_angles), joint_ratings_nm(arrangement), task,
+                           obstacles=obstacles)
 
     def is_feasible(self, arrangement: Arrangement, joint_angles: dict[str, float] | None,
                     task: Task | Goal) -> bool:
@@ -521,31 +520,33 @@ class ReachChecker:
         hindsight: in 1,500 hybrid episodes, 876 of 894 without the full model.)"""
         task = as_task(task)
         body = self._arm_body(arrangement)
+        obstacles = self._obstacle_bodies(task)
+        q, ratings = _angles(body, joint_angles), joint_ratings_nm(arrangement)
         if body.model is None:
-            p = self._p()
             if body.rough is None:
-                names = [link_name(i, m) for i, m in enumerate(arrangement.modules)]
-                body.rough = build_body_model(p, body.body_id, names, body.joint_indices, body.ee_link,
-                                              exclusions=False)
-            obstacles = self._obstacle_bodies(task)
-            angles = joint_angles or {}
-            q = np.array([angles.get(name, 0.0) for name in body.joint_names], dtype=float)
+                body.rough = self._body_model(body, arrangement, exclusions=False)
             self._set_pose(body, q)
-            verdict = check_pose(p, body.body_id, body.rough, q, body.joint_names, joint_ratings_nm(arrangement),
-                                 task, body.ee_link, self._floor, complete=False, obstacles=obstacles)
+            verdict = check_pose(self._p(), body.body_id, body.rough, q, body.joint_names, ratings, task,
+                                 body.ee_link, self._floor, complete=False, obstacles=obstacles)
             if verdict.reason is None or not verdict.reason.startswith(SELF_COLLISION):
                 return verdict.feasible
             if not np.any(q):
                 return True
-        return self.feasibility(arrangement, joint_angles, task).feasible
+        # complete=False: the same answer, stopping at the first failure
+        return self._judge(body, arrangement, q, ratings, task, complete=False, obstacles=obstacles).feasible
+
+    def _body_model(self, body: _Body, arrangement: Arrangement, *, exclusions: bool = True) -> BodyModel:
+        """`build_body_model` for a loaded arrangement (its slots' URDF link names)."""
+        names = [link_name(i, m) for i, m in enumerate(arrangement.modules)]
+        return build_body_model(self._p(), body.body_id, names, body.joint_indices, body.ee_link,
+                                exclusions=exclusions)
 
     def _judge(self, body: _Body, arrangement: Arrangement, q: np.ndarray, ratings: np.ndarray,
                task: Task, *, complete: bool = True, obstacles: list[ObstacleBody] | None = None) -> Feasibility:
         """`feasibility.check_pose` at `q`, building the body's model on first use."""
         p = self._p()
         if body.model is None:
-            names = [link_name(i, m) for i, m in enumerate(arrangement.modules)]
-            body.model = build_body_model(p, body.body_id, names, body.joint_indices, body.ee_link)
+            body.model = self._body_model(body, arrangement)
         self._set_pose(body, q)
         return check_pose(p, body.body_id, body.model, q, body.joint_names, ratings, task, body.ee_link,
                           self._floor, complete=complete, obstacles=obstacles or ())
@@ -575,6 +576,12 @@ class ReachChecker:
 
 
 _URDF_MEMO_ENTRIES = 4096
+
+
+def _angles(body: _Body, joint_angles: dict[str, float] | None) -> np.ndarray:
+    """The body's joint angles (rad, its joint order) from named ones; a joint not named (or None) is at zero."""
+    angles = joint_angles or {}
+    return np.array([angles.get(name, 0.0) for name in body.joint_names], dtype=float)
 
 
 def _bullet_client(mode: int) -> Any:
