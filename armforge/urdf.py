@@ -70,8 +70,8 @@ Shape = tuple[str, tuple[float, ...], tuple[float, float, float], tuple[float, f
 """(kind 'box' | 'cylinder', size or (radius, length), xyz, rpy) of one visual/collision primitive."""
 
 
-def _shapes(module: Module, values: Sequence[float]) -> list[Shape]:
-    """Primitive geometry of a module in its input frame."""
+def module_shapes(module: Module, values: Sequence[float]) -> list[Shape]:
+    """Primitive geometry of a module in its input frame: its URDF visual and collision shapes."""
     if module.group == "actuator":
         h = max(module.output_offset_m, 0.01)
         return [("cylinder", (module.radius_m, h), (0.0, 0.0, h / 2), (0.0, 0.0, 0.0))]
@@ -151,7 +151,7 @@ def to_urdf(arrangement: Arrangement, robot_name: str = "armforge_arm", *, visua
     for position, (module, slot) in enumerate(zip(arrangement.modules, arrangement.slots, strict=True)):
         child = link_name(position, module)
         lines += _joint(parent, child, parent_origin, parent_joint)
-        shapes = _shapes(module, slot.values)
+        shapes = module_shapes(module, slot.values)
         lines.append(f"  <link name={quoteattr(child)}>")
         lines += _inertial(module.mass_for(slot.values), module.com_for(slot.values), shapes)
         for tag in ("visual", "collision") if visuals else ("collision",):

@@ -56,11 +56,12 @@ from armforge.reach.feasibility import (
     ObstacleBody,
     build_body_model,
     check_pose,
+    home_verdict,
     joint_ratings_nm,
 )
 from armforge.reach.orientation import angle_error_deg, pose_errors, solve_orientation
 from armforge.task import DEFAULT_TOLERANCE_M, Box, Obstacle, Task, as_task
-from armforge.urdf import END_EFFECTOR_LINK, link_name, to_urdf, urdf_file
+from armforge.urdf import END_EFFECTOR_LINK, joint_names, link_name, to_urdf, urdf_file
 
 __all__ = ["DEFAULT_TOLERANCE_M", "IKSettings", "ReachChecker", "ReachResult", "default_checker",
            "stdout_to_stderr"]
@@ -517,8 +518,14 @@ class ReachChecker:
         depend on the pairs). One it refuses for a self-collision is feasible if it is the home pose (the full
         model's pairs are exactly those not touching there) and is judged again in full otherwise. (The
         terminal reach check of a training episode that misses judges its closest pose this way, for
-        hindsight: in 1,500 hybrid episodes, 876 of 894 without the full model.)"""
+        hindsight: in 1,500 hybrid episodes, 876 of 894 without the full model.) The home pose is first judged
+        in numpy (`feasibility.home_verdict`), which loads nothing: the closest pose of an arm the length bound
+        refused without IK is its home pose, and 403 of those 1,500 episodes' 1,381 loads were for it."""
         task = as_task(task)
+        if not any((joint_angles or {}).get(name, 0.0) for name in joint_names(arrangement)):
+            home = home_verdict(arrangement, task)  # the home pose: numpy decides, bar near a limit
+            if home is not None:
+                return home
         body = self._arm_body(arrangement)
         obstacles = self._obstacle_bodies(task)
         q, ratings = _angles(body, joint_angles), joint_ratings_nm(arrangement)

@@ -40,7 +40,9 @@ import numpy as np
 
 from armforge.arrangement import Arrangement
 from armforge.catalog import Module
+from armforge.kinematics import frames, pose
 from armforge.task import Task
+from armforge.urdf import module_shapes
 
 GRAVITY_M_S2 = 9.81
 """Standard gravity; the checker's world and the payload term both use it."""
@@ -50,6 +52,13 @@ CLEARANCE_RANGE_M = 0.05
 """Clearances are measured up to this distance (m); a clearance at least this large is reported as it."""
 _FAR_M = 10.0
 _PROBE_ANGLES_RAD = (1.1, 2.3, -2.0, -0.7)
+
+HOME_TORQUE_BAND = 1e-6
+"""`home_verdict` leaves a torque ratio within this of 1 to PyBullet (its figures differ from PyBullet's by the
+URDF's rounding of numbers to 1e-9)."""
+HOME_FLOOR_BAND_M = 0.005
+"""`home_verdict` leaves a floor clearance within this (m) of -CONTACT_SLACK_M to PyBullet (whose contact
+distances read up to about 1 mm off a shape's true one)."""
 
 SELF_COLLISION = "self-collision"
 """How the reason of a pose refused for a self-collision begins (torque, floor and obstacle refusals begin
@@ -168,6 +177,58 @@ def build_body_model(p: Any, body_id: int, slot_names: Sequence[str], joint_indi
     return BodyModel(tuple(slot_names), links, shaped, np.array(pairs, dtype=int).reshape(-1, 2),
                      tuple(int(i) for i in shaped if segments[i] > 0),
                      (float(tool_local[0]), float(tool_local[1]), float(tool_local[2])), constant)
+
+
+def home_verdict(arrangement: Arrangement, task: Task) -> bool | None:
+    """Whether the home pose (every joint at zero) passes `check_pose`, judged in numpy from the catalog's
+    masses and centres of mass and the URDF's shapes, with no body loaded; None where PyBullet must decide: a
+    task with obstacles, or a torque ratio or the floor clearance within its band of the limit
+    (HOME_TORQUE_BAND, HOME_FLOOR_BAND_M). In the home pose no self-collision refuses (`build_body_model`
+    checks only the pairs apart there), so the torque and the floor decide, in check_pose's order.
+
+    Torque: joint j holds z_j . sum_i (c_i - o_j) x (0, 0, m_i g) over the masses after it (the payload a point
+    mass at the tool), PyBullet's inverse dynamics at rest plus the payload's J^T (0, 0, m g). Floor: the
+    lowest point of every shape not fixed to the world (a box's lowest corner, a cylinder's lowest rim).
+    """
+    if task.obstacles:
+        return None
+    world = frames(arrangement)  # each module's input frame (its URDF link), then the tool frame
+    modules = arrangement.modules
+    centres = [world[i] @ np.array([*m.com_for(s.values), 1.0]) for i, (m, s) in
+               enumerate(zip(modules, arrangement.slots, strict=True))]
+    points = np.array([c[:3] for c in centres] + [world[-1][:3, 3]])
+    masses = np.array([m.mass_for(s.values) for m, s in zip(modules, arrangement.slots, strict=True)]
+                      + [task.payload_kg])
+    undecided = False
+    actuators = [a for a, m in enumerate(modules) if m.is_actuator]
+    for a in actuators:
+        joint = world[a + 1]  # the actuator's output frame: its joint at zero angle
+        arm = points[a + 1:] - joint[:3, 3]
+        z = joint[:3, 2]
+        torque = GRAVITY_M_S2 * float(masses[a + 1:] @ (z[0] * arm[:, 1] - z[1] * arm[:, 0]))
+        ratio = abs(torque) * task.safety_factor / rating_nm(modules[a])
+        if ratio > 1.0 + HOME_TORQUE_BAND:
+            return False
+        undecided = undecided or ratio >= 1.0 - HOME_TORQUE_BAND
+    if undecided:
+        return None
+    if not task.floor or not actuators:
+        return True
+    lowest = math.inf
+    for i in range(actuators[0] + 1, len(modules)):  # the modules after the first joint
+        for kind, size, xyz, rpy in module_shapes(modules[i], arrangement.slots[i].values):
+            frame = world[i] @ pose(xyz, rpy)
+            r = frame[:3, :3]
+            if kind == "box":
+                depth = float(np.abs(r[2]) @ np.asarray(size)) / 2
+            else:
+                radius, length = size
+                tilt = abs(float(r[2, 2]))
+                depth = tilt * length / 2 + radius * math.sqrt(max(0.0, 1.0 - tilt * tilt))
+            lowest = min(lowest, float(frame[2, 3]) - depth)
+    if lowest < -CONTACT_SLACK_M - HOME_FLOOR_BAND_M:
+        return False
+    return True if lowest > -CONTACT_SLACK_M + HOME_FLOOR_BAND_M else None
 
 
 def _box_gap(a: Any, b: Any) -> float:

@@ -16,8 +16,8 @@ from armforge.catalog import Catalog, load_catalog
 from armforge.hrdf import to_hrdf
 from armforge.kinematics import pose
 from armforge.reach import CLEARANCE_RANGE_M, CONTACT_SLACK_M, ReachChecker, rating_nm
-from armforge.reach.feasibility import GRAVITY_M_S2
-from armforge.task import Task
+from armforge.reach.feasibility import GRAVITY_M_S2, home_verdict
+from armforge.task import Sphere, Task
 from armforge.urdf import joint_names, to_urdf
 
 HEBI = load_catalog("hebi-x")
@@ -242,3 +242,34 @@ def test_is_feasible_gives_feasibility_s_answer_whether_or_not_it_builds_the_ful
             way = "in full" if quick._arm_body(arm).model is not None else "passed" if expected else "refused"
             decided[way] += 1
     assert min(decided.values()) > 0, decided
+
+
+def test_home_verdict_gives_pybullet_s_answer_wherever_it_decides():
+    """`home_verdict` judges the home pose in numpy (torque from the catalog's masses, the floor from the
+    URDF's shapes) without loading the arm: wherever it answers, the answer must be PyBullet's
+    `feasibility(...).feasible`, on random arms of both catalogs with payloads, safety factors, with and
+    without the floor. It must answer nearly always, each of its answers must occur (feasible, refused for
+    torque, refused for the floor), and `is_feasible` must then load nothing."""
+    rng = np.random.default_rng(5)
+    catalogs = (HEBI, load_catalog("paper-mini"))
+    answered: dict[str, int] = {"feasible": 0, "torque": 0, "floor": 0, "left to PyBullet": 0}
+    with ReachChecker() as full, ReachChecker() as quick:
+        for k in range(600):
+            arm = random_arm(catalogs[k % 2], rng)
+            task = Task.single((0, 0, 0), floor=bool(rng.random() < 0.8),
+                               payload_kg=float(rng.choice([0.0, 0.0, 0.25, 1.0, 3.0])),
+                               safety_factor=float(rng.choice([1.0, 1.0, 1.5, 2.0])))
+            verdict = home_verdict(arm, task)
+            expected = full.feasibility(arm, None, task)
+            if verdict is None:
+                answered["left to PyBullet"] += 1
+                continue
+            assert verdict == expected.feasible, (arm.names, task, expected.reason)
+            answered["feasible" if verdict else expected.reason.split(":")[0]] += 1
+            loads = quick.loads
+            assert quick.is_feasible(arm, None, task) == verdict and quick.loads == loads
+    assert min(answered["feasible"], answered["torque"], answered["floor"]) > 0, answered
+    assert answered["left to PyBullet"] <= 0.05 * 600, answered
+    arm = random_arm(HEBI, rng)
+    assert home_verdict(arm, Task(Task.single((0, 0, 0)).goals, obstacles=(Sphere((1.0, 1.0, 1.0), 0.1),))) is None
+
