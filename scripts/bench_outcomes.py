@@ -24,6 +24,7 @@ from armforge.arrangement import Arrangement
 from armforge.catalog import load_catalog
 from armforge.reach import DEFAULT_TOLERANCE_M, ReachCache, ReachChecker
 from armforge.rl.envs.modular import terminal_outcome
+from armforge.rl.training import LOADED_ARMS
 from armforge.task import Task
 
 
@@ -31,7 +32,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("metrics", type=Path, help="a training run's metrics.jsonl")
     p.add_argument("--catalog", default="hebi-x", help="the run's catalog (default hebi-x)")
-    p.add_argument("--max-bodies", type=int, default=64, help="arms the checker keeps loaded (default 64)")
+    p.add_argument("--max-bodies", type=int, default=LOADED_ARMS,
+                   help=f"arms the checker keeps loaded (default {LOADED_ARMS}, as the trainers')")
     args = p.parse_args()
     catalog = load_catalog(args.catalog)
     records = [json.loads(line) for line in args.metrics.read_text().splitlines() if '"return"' in line]

@@ -522,8 +522,9 @@ class ReachChecker:
         in numpy (`feasibility.home_verdict`), which loads nothing: the closest pose of an arm the length bound
         refused without IK is its home pose, and 403 of those 1,500 episodes' 1,381 loads were for it."""
         task = as_task(task)
-        if not any((joint_angles or {}).get(name, 0.0) for name in joint_names(arrangement)):
-            home = home_verdict(arrangement, task)  # the home pose: numpy decides, bar near a limit
+        at_home = not any((joint_angles or {}).get(name, 0.0) for name in joint_names(arrangement))
+        if at_home:
+            home = home_verdict(arrangement, task)  # numpy decides, bar near a limit
             if home is not None:
                 return home
         body = self._arm_body(arrangement)
@@ -537,7 +538,7 @@ class ReachChecker:
                                  body.ee_link, self._floor, complete=False, obstacles=obstacles)
             if verdict.reason is None or not verdict.reason.startswith(SELF_COLLISION):
                 return verdict.feasible
-            if not np.any(q):
+            if at_home:
                 return True
         # complete=False: the same answer, stopping at the first failure
         return self._judge(body, arrangement, q, ratings, task, complete=False, obstacles=obstacles).feasible

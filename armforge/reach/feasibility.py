@@ -193,12 +193,12 @@ def home_verdict(arrangement: Arrangement, task: Task) -> bool | None:
     if task.obstacles:
         return None
     world = frames(arrangement)  # each module's input frame (its URDF link), then the tool frame
-    modules = arrangement.modules
-    centres = [world[i] @ np.array([*m.com_for(s.values), 1.0]) for i, (m, s) in
-               enumerate(zip(modules, arrangement.slots, strict=True))]
-    points = np.array([c[:3] for c in centres] + [world[-1][:3, 3]])
-    masses = np.array([m.mass_for(s.values) for m, s in zip(modules, arrangement.slots, strict=True)]
-                      + [task.payload_kg])
+    modules, slots = arrangement.modules, arrangement.slots
+    parts = list(zip(modules, slots, strict=True))
+    # the point masses: each module's at its centre of mass, then the payload's at the tool
+    points = np.array([(world[i] @ [*m.com_for(s.values), 1.0])[:3] for i, (m, s) in enumerate(parts)]
+                      + [world[-1][:3, 3]])
+    masses = np.array([m.mass_for(s.values) for m, s in parts] + [task.payload_kg])
     undecided = False
     actuators = [a for a, m in enumerate(modules) if m.is_actuator]
     for a in actuators:
@@ -216,7 +216,7 @@ def home_verdict(arrangement: Arrangement, task: Task) -> bool | None:
         return True
     lowest = math.inf
     for i in range(actuators[0] + 1, len(modules)):  # the modules after the first joint
-        for kind, size, xyz, rpy in module_shapes(modules[i], arrangement.slots[i].values):
+        for kind, size, xyz, rpy in module_shapes(modules[i], slots[i].values):
             frame = world[i] @ pose(xyz, rpy)
             r = frame[:3, :3]
             if kind == "box":

@@ -272,4 +272,3 @@ def test_home_verdict_gives_pybullet_s_answer_wherever_it_decides():
     assert answered["left to PyBullet"] <= 0.05 * 600, answered
     arm = random_arm(HEBI, rng)
     assert home_verdict(arm, Task(Task.single((0, 0, 0)).goals, obstacles=(Sphere((1.0, 1.0, 1.0), 0.1),))) is None
-
