@@ -37,10 +37,11 @@ def add_parser(sub: Any) -> None:
                                 "reported figures (default), validation for choosing settings")
     designers.add_argument("--peers", action="store_true",
                            help="add the learned peers (SB3 DQN, sb3-contrib MaskablePPO; trained on first use, cached "
-                                "under var/peers) beside dqn, hybrid and policy-search (or --designers)")
+                                "under var/peers) beside dqn, dqn-same-budget, hybrid, policy-search and "
+                                "policy-search-same-budget (or --designers)")
     designers.add_argument("--peer-seed", type=non_negative_int, default=0, metavar="N",
-                           help="with --peers: the training seed of the peers and of dqn-same-budget (default 0; "
-                                "each seed is trained once and cached)")
+                           help="with --peers: the training seed of the peers and of dqn-same-budget, which also "
+                                "guides policy-search-same-budget (default 0; each seed is trained once and cached)")
     designers.add_argument("--per-goal", default=None, metavar="FILE",
                            help="write every designer's outcome on every goal as JSON lines")
     add_weight_args(designers)

@@ -71,6 +71,10 @@ PEER_EPISODES = 3500
 SAME_BUDGET = "dqn-same-budget"
 """Our DQN trained by `armforge train dqn` (its defaults) for the peers' budget and seed (`ours_same_budget`):
 the row target 3 is judged on."""
+SAME_BUDGET_SEARCH = "policy-search-same-budget"
+"""The default designer's verified search (`armforge.designers.policy_search`) guided by the `dqn-same-budget`
+policy alone: the designer a user runs, with no learned part trained longer than the peers. Target 3 is also
+read for it, beside the greedy row."""
 PEER_SEED = 0
 """The shipped policies' training seed."""
 PEER_CACHE = Path("var") / "peers"
@@ -373,7 +377,7 @@ def load_or_train(name: str, catalog: str | Catalog = "hebi-x", *, episodes: int
 # --------------------------------------------------------------------------------------------- report
 SUBSECTION = "Learned designers against peers"
 """The heading (### ...) of the peers' subsection under docs/BENCHMARKS.md's "## Designers"."""
-OURS = ("dqn", SAME_BUDGET, "hybrid", "policy-search")
+OURS = ("dqn", SAME_BUDGET, "hybrid", "policy-search", SAME_BUDGET_SEARCH)
 
 
 def paired(run: BenchmarkRun, a: str, b: str) -> dict[str, Any]:
@@ -473,7 +477,8 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
              "designer's demonstrations, so it is not a same-budget row (armforge/policies/README.md); "
              "`policy-search`, the "
              "default designer, is a verified search guided by the shipped DQN, on hebi-x by the shipped hybrid for "
-             "a plain goal (several reach checks per goal). "
+             "a plain goal (several reach checks per goal); `policy-search-same-budget` is the same search guided by "
+             "the `dqn-same-budget` policy alone, so no learned part of it trained longer than the peers. "
              "The learned rows (ours and the peers) design by one greedy rollout whose modules skip those after "
              "which the sound reach bound proves the goal out of reach (`armforge.reach.bounds.prefix_screen`). "
              "Success and mean F carry percentile-bootstrap 95 % intervals over the goals "
@@ -483,7 +488,7 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
              "| load average (start, end) | training success, last 100 episodes |",
              "|---|---|---|---|---|---|---|---|"]
     for kind in ("dqn", SAME_BUDGET, "hybrid"):
-        if kind in run.outcomes:
+        if kind in run.outcomes or (kind == SAME_BUDGET and SAME_BUDGET_SEARCH in run.outcomes):
             lines.append(_ours_training(run.catalog, kind, run.peer_seed))
     peer_rows = [r for r in run.rows if r.designer in PEERS]
     for row in peer_rows:
@@ -508,7 +513,19 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
         lines += ["", f"Target 3 (ours beats both peers on success and mean F at the same episode budget; judged on "
                       f"`{SAME_BUDGET}`, the one of ours trained for the same {PEER_EPISODES:,} episodes with the same "
                       f"seed, by paired 95 % intervals above 0): **{'met' if met else 'not met'}** in this run."]
-        for peer, _ in same:
+    searched = [(p, paired(run, SAME_BUDGET_SEARCH, p)) for p in PEERS
+                if p in run.outcomes and SAME_BUDGET_SEARCH in run.outcomes]
+    if searched:
+        met = all(beats(c) for _, c in searched)
+        calls = {r.designer: r.ik_calls_per_design for r in run.rows}
+        peer_calls = ", ".join(f"{calls[p]:.1f}" for p, _ in searched if calls.get(p) is not None)
+        lines += ["", f"Target 3 read for the designer a user runs (`{SAME_BUDGET_SEARCH}`: the verified search guided "
+                      f"by the same {PEER_EPISODES:,}-episode policy, same rule): **{'met' if met else 'not met'}** in "
+                      f"this run. It spends {calls.get(SAME_BUDGET_SEARCH, float('nan')):.1f} IK calls per design "
+                      f"against the peers' {peer_calls}: the budget that is the same is the training episodes, not "
+                      "the design-time checks."]
+    if same or searched:
+        for peer, _ in same or searched:
             d, low, high = success_ceiling(run, peer)
             if low <= 0:
                 misses = sum(not o.reached for o in run.outcomes[peer])

@@ -64,6 +64,8 @@ def test_write_section_replaces_only_its_catalog(tmp_path: Path) -> None:
 
 def test_parse_designers_names_unknown_ones() -> None:
     assert parse_designers("ga, exact,ga") == ["ga", "exact"]
+    assert parse_designers("dqn-same-budget,policy-search-same-budget") == ["dqn-same-budget",
+                                                                           "policy-search-same-budget"]
     with pytest.raises(ConfigError, match="unknown designer.*nope"):
         parse_designers("exact,nope")
 

@@ -18,6 +18,7 @@ from armforge.experiments.harness import BenchmarkRun, Outcome, parse_designers,
 from armforge.experiments.peers import (
     PEERS,
     SAME_BUDGET,
+    SAME_BUDGET_SEARCH,
     SB3_DQN,
     SUBSECTION,
     MaskablePPOConfig,
@@ -163,6 +164,14 @@ def test_the_report_says_whether_ours_beats_the_peers(tmp_path: Path, monkeypatc
     tie = run_of({SAME_BUDGET: ours, "sb3-dqn": ours, "maskable-ppo": peer})
     assert comparison_lines(tie)[0].startswith(f"{SAME_BUDGET} does not clearly beat sb3-dqn") and "not resolved" in \
         comparison_lines(tie)[0]
+    searched = run_of({SAME_BUDGET: peer, SAME_BUDGET_SEARCH: ours, "sb3-dqn": peer, "maskable-ppo": peer})
+    both = report(searched, "cmd", table(searched.rows))  # the greedy row loses, the search it guides wins
+    assert "judged on `dqn-same-budget`" in both and "**not met** in this run." in both
+    assert f"Target 3 read for the designer a user runs (`{SAME_BUDGET_SEARCH}`" in both
+    assert both.count("**met** in this run") == 1
+    assert "spends 1.0 IK calls per design against the peers' 1.0, 1.0" in both
+    guided = run_of({SAME_BUDGET_SEARCH: ours, "sb3-dqn": peer})
+    assert "\n| dqn-same-budget | ours | n/a |" in report(guided, "cmd", "")  # its guide's row (none cached here)
     shipped_only = run_of({"dqn": ours, "sb3-dqn": peer, "maskable-ppo": peer})  # the shipped DQN trained 6,000
     assert "Target 3" not in report(shipped_only, "cmd", table(shipped_only.rows))
     assert "cannot be met" not in text
@@ -241,7 +250,7 @@ def test_the_cli_runs_the_peers_beside_ours_from_the_cache(tmp_path: Path, monke
     assert main(["bench", "designers", "--peers", "--goals", "2", "--per-goal", "goals.jsonl", "--json",
                  "--write-docs"]) == 0
     rows = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert [r["designer"] for r in rows] == ["dqn", SAME_BUDGET, "hybrid", "policy-search", *PEERS]
+    assert [r["designer"] for r in rows] == ["dqn", SAME_BUDGET, "hybrid", "policy-search", SAME_BUDGET_SEARCH, *PEERS]
     assert all(r["available"] and r["success_ci"][0] <= r["success_rate"] <= r["success_ci"][1] for r in rows)
     lines = [json.loads(line) for line in (tmp_path / "goals.jsonl").read_text(encoding="utf-8").splitlines()]
     assert len(lines) == 2 * len(rows) and {line["goal_index"] for line in lines} == {0, 1}
