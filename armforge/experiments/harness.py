@@ -44,7 +44,7 @@ from armforge.designers.baselines import DEFAULT_BUDGET, genetic_algorithm, rand
 from armforge.designers.exact_search import ExactConfig, exact_search
 from armforge.errors import ArmforgeError, ConfigError
 from armforge.experiments.bootstrap import BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, bootstrap_ci
-from armforge.experiments.peers import PEERS, SAME_BUDGET, SAME_BUDGET_SEARCH
+from armforge.experiments.peers import BESIDE_PEERS, PEERS, SAME_BUDGET, SAME_BUDGET_SEARCH, UNTRAINED_SEARCH
 from armforge.experiments.streams import DEFAULT_STREAM, stream
 from armforge.experiments.verify import task_verified
 from armforge.goal import Goal
@@ -218,6 +218,11 @@ def build_designers(catalog: Catalog, weights: Weights, budget: int, names: Sequ
 
             same = load_designer(ours_same_budget(catalog, seed=peer_seed, progress=progress), catalog)[0]
             fns[name] = _greedy_fn(same, weights) if name == SAME_BUDGET else _beam_fn(same, weights)
+        elif name == UNTRAINED_SEARCH:  # the control: the same search guided by our DQN as initialised
+            from armforge.designers.facade import load_designer
+            from armforge.experiments.peers import untrained_guide
+
+            fns[name] = _beam_fn(load_designer(untrained_guide(catalog, seed=peer_seed), catalog)[0], weights)
         elif name in ("dqn", "hybrid", "policy-search"):
             # policy-search is the shipped default designer (armforge.designers.default_designer): the DQN guiding
             # the search, and for a plain goal the hybrid where the catalog has PLAIN_GOAL_DESIGNERS
@@ -331,10 +336,10 @@ def parse_designers(text: str | None) -> list[str]:
     if text is None:
         return list(DESIGNERS)
     names = [n.strip() for n in text.split(",") if n.strip()]
-    unknown = [n for n in names if n not in DESIGNERS + PEERS + (SAME_BUDGET, SAME_BUDGET_SEARCH)]
+    unknown = [n for n in names if n not in DESIGNERS + PEERS + BESIDE_PEERS]
     if unknown or not names:
         raise ConfigError(f"unknown designer(s) {', '.join(unknown) or '(none given)'} "
-                          f"(known: {', '.join(DESIGNERS + PEERS + (SAME_BUDGET, SAME_BUDGET_SEARCH))})")
+                          f"(known: {', '.join(DESIGNERS + PEERS + BESIDE_PEERS)})")
     return list(dict.fromkeys(names))
 
 
@@ -361,9 +366,9 @@ def run_benchmark(catalog: str | Catalog, *, goals: int, seed: int, budget: int 
     weights = weights or DEFAULT_WEIGHTS
     if peer_seed < 0:
         raise ConfigError(f"--peer-seed must not be negative (got {peer_seed})")
-    if peer_seed and not set(names) & {*PEERS, SAME_BUDGET, SAME_BUDGET_SEARCH}:
+    if peer_seed and not set(names) & {*PEERS, *BESIDE_PEERS}:
         raise ConfigError("--peer-seed is the peers' training seed: use it with --peers")
-    if suite is not None and set(names) & {*PEERS, SAME_BUDGET, SAME_BUDGET_SEARCH}:
+    if suite is not None and set(names) & {*PEERS, *BESIDE_PEERS}:
         raise ConfigError("--peers: the peers design for one goal, not for a task suite (leave out --suite)")
     proofs: list[bool] = []
     exact_config = ExactConfig(max_checks=SUITE_EXACT_CHECKS) if suite is not None else None
@@ -547,7 +552,7 @@ def write_section(path: Path, subsection: str, catalog: str, *, section: str = S
     path.write_text(text[:body_start] + body + ("\n" + rest if rest else ""), encoding="utf-8")
 
 
-PEER_BASELINE = ("dqn", SAME_BUDGET, "hybrid", "policy-search", SAME_BUDGET_SEARCH)
+PEER_BASELINE = ("dqn", SAME_BUDGET, "hybrid", "policy-search", SAME_BUDGET_SEARCH, UNTRAINED_SEARCH)
 """Our designers that `--peers` measures beside the peers when --designers is not given."""
 
 

@@ -75,6 +75,11 @@ SAME_BUDGET_SEARCH = "policy-search-same-budget"
 """The default designer's verified search (`armforge.designers.policy_search`) guided by the `dqn-same-budget`
 policy alone: the designer a user runs, with no learned part trained longer than the peers. Target 3 is also
 read for it, beside the greedy row."""
+UNTRAINED_SEARCH = "policy-search-untrained"
+"""The same search guided by a DQN that never took a gradient step (`untrained_guide`): the control that says how
+much of a guided search's result is the search's and how much the learned guide's."""
+BESIDE_PEERS = (SAME_BUDGET, SAME_BUDGET_SEARCH, UNTRAINED_SEARCH)
+"""Our rows whose policies `--peers` trains on first use and caches beside the peers (seeded by `--peer-seed`)."""
 PEER_SEED = 0
 """The shipped policies' training seed."""
 PEER_CACHE = Path("var") / "peers"
@@ -377,7 +382,7 @@ def load_or_train(name: str, catalog: str | Catalog = "hebi-x", *, episodes: int
 # --------------------------------------------------------------------------------------------- report
 SUBSECTION = "Learned designers against peers"
 """The heading (### ...) of the peers' subsection under docs/BENCHMARKS.md's "## Designers"."""
-OURS = ("dqn", SAME_BUDGET, "hybrid", "policy-search", SAME_BUDGET_SEARCH)
+OURS = ("dqn", SAME_BUDGET, "hybrid", "policy-search", SAME_BUDGET_SEARCH, UNTRAINED_SEARCH)
 
 
 def paired(run: BenchmarkRun, a: str, b: str) -> dict[str, Any]:
@@ -478,7 +483,9 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
              "`policy-search`, the "
              "default designer, is a verified search guided by the shipped DQN, on hebi-x by the shipped hybrid for "
              "a plain goal (several reach checks per goal); `policy-search-same-budget` is the same search guided by "
-             "the `dqn-same-budget` policy alone, so no learned part of it trained longer than the peers. "
+             "the `dqn-same-budget` policy alone, so no learned part of it trained longer than the peers; "
+             "`policy-search-untrained` is that search guided by our DQN as initialised (no gradient step), the "
+             "control for what the learned guide adds to the search. "
              "The learned rows (ours and the peers) design by one greedy rollout whose modules skip those after "
              "which the sound reach bound proves the goal out of reach (`armforge.reach.bounds.prefix_screen`). "
              "Success and mean F carry percentile-bootstrap 95 % intervals over the goals "
@@ -562,6 +569,27 @@ def ours_same_budget(catalog: str | Catalog = "hebi-x", *, episodes: int = PEER_
             progress(f"{SAME_BUDGET}: training our DQN for {episodes} episodes (seed {seed}) into {out}")
         train_dqn(catalog=cat.name, episodes=episodes, seed=seed, weights=DEFAULT_WEIGHTS, hyperparameters=None,
                   out_dir=out, command=f"armforge train dqn --catalog {cat.name} --episodes {episodes} --seed {seed}")
+    return out / POLICY_NAME
+
+
+def untrained_guide(catalog: str | Catalog = "hebi-x", *, seed: int = PEER_SEED, cache_dir: Path = PEER_CACHE) -> Path:
+    """The policy file of our DQN as initialised with `seed`: `armforge train dqn --catalog NAME --episodes 1 --seed
+    S --hyperparameters '{"random_episodes": 1}'`, one uniform episode, whose few transitions stay below
+    `learning_starts` (checked in the run's checkpoint: no gradient step). Cached beside the peers, in the folder
+    `same_budget_dir` names for one episode."""
+    from armforge.rl.artifacts import CHECKPOINT_NAME, POLICY_NAME, load_checkpoint
+    from armforge.rl.dqn import train_dqn
+
+    cat = load_catalog(catalog) if isinstance(catalog, str) else catalog
+    out = same_budget_dir(cat, 1, seed, cache_dir)
+    if not (out / POLICY_NAME).is_file():
+        train_dqn(catalog=cat.name, episodes=1, seed=seed, weights=DEFAULT_WEIGHTS,
+                  hyperparameters={"random_episodes": 1}, out_dir=out,
+                  command=f"armforge train dqn --catalog {cat.name} --episodes 1 --seed {seed} "
+                          "--hyperparameters '{\"random_episodes\": 1}'")
+    steps = int(load_checkpoint(out / CHECKPOINT_NAME)["gradient_steps"])
+    if steps:
+        raise ConfigError(f"the untrained guide in {out} took {steps} gradient steps (delete the folder)")
     return out / POLICY_NAME
 
 

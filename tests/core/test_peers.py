@@ -21,6 +21,7 @@ from armforge.experiments.peers import (
     SAME_BUDGET_SEARCH,
     SB3_DQN,
     SUBSECTION,
+    UNTRAINED_SEARCH,
     MaskablePPOConfig,
     Peer,
     SB3DQNConfig,
@@ -35,6 +36,7 @@ from armforge.experiments.peers import (
     success_ceiling,
     train_peer,
     training_env,
+    untrained_guide,
 )
 from armforge.goal import Goal
 from armforge.objective import DEFAULT_WEIGHTS
@@ -250,10 +252,26 @@ def test_the_cli_runs_the_peers_beside_ours_from_the_cache(tmp_path: Path, monke
     assert main(["bench", "designers", "--peers", "--goals", "2", "--per-goal", "goals.jsonl", "--json",
                  "--write-docs"]) == 0
     rows = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert [r["designer"] for r in rows] == ["dqn", SAME_BUDGET, "hybrid", "policy-search", SAME_BUDGET_SEARCH, *PEERS]
+    assert [r["designer"] for r in rows] == ["dqn", SAME_BUDGET, "hybrid", "policy-search", SAME_BUDGET_SEARCH,
+                                             UNTRAINED_SEARCH, *PEERS]
     assert all(r["available"] and r["success_ci"][0] <= r["success_rate"] <= r["success_ci"][1] for r in rows)
     lines = [json.loads(line) for line in (tmp_path / "goals.jsonl").read_text(encoding="utf-8").splitlines()]
     assert len(lines) == 2 * len(rows) and {line["goal_index"] for line in lines} == {0, 1}
     text = docs.read_text(encoding="utf-8")
     assert "keep me" in text and f"### {SUBSECTION}\n" in text and "--catalog hebi-x" in text
     assert "| sb3-dqn | SB3 DQN | 10 |" in text  # the cached summary's real episode count
+
+
+def test_the_untrained_guide_took_no_gradient_step_and_is_cached(tmp_path: Path) -> None:
+    from armforge.rl.artifacts import CHECKPOINT_NAME, load_checkpoint, load_policy
+
+    path = untrained_guide("hebi-x", seed=0, cache_dir=tmp_path)
+    assert load_checkpoint(path.parent / CHECKPOINT_NAME)["gradient_steps"] == 0
+    assert load_policy(path).metadata["episodes"] == 1
+    stamp = path.stat().st_mtime_ns
+    assert untrained_guide("hebi-x", seed=0, cache_dir=tmp_path) == path and path.stat().st_mtime_ns == stamp
+    trained = same_budget_dir(load_catalog("hebi-x"), 1, 0, tmp_path / "other")  # a folder holding a trained net
+    train_dqn(catalog="hebi-x", episodes=40, seed=0, weights=DEFAULT_WEIGHTS,
+              hyperparameters={"random_episodes": 1, "learning_starts": 16}, out_dir=trained)
+    with pytest.raises(ConfigError, match="took [1-9][0-9]* gradient steps"):
+        untrained_guide("hebi-x", seed=0, cache_dir=tmp_path / "other")
