@@ -368,7 +368,7 @@ def run_benchmark(catalog: str | Catalog, *, goals: int, seed: int, budget: int 
         raise ConfigError(f"--peer-seed must not be negative (got {peer_seed})")
     if peer_seed and not set(names) & {*PEERS, *BESIDE_PEERS}:
         raise ConfigError("--peer-seed is the peers' training seed: use it with --peers")
-    if suite is not None and set(names) & {*PEERS, *BESIDE_PEERS}:
+    if suite is not None and set(names) & set(PEERS):  # our rows beside them read tasks, as our policies do
         raise ConfigError("--peers: the peers design for one goal, not for a task suite (leave out --suite)")
     proofs: list[bool] = []
     exact_config = ExactConfig(max_checks=SUITE_EXACT_CHECKS) if suite is not None else None

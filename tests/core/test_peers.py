@@ -103,6 +103,14 @@ def test_peer_names_are_checked() -> None:
         run_benchmark("hebi-x", goals=1, seed=0, designers=["sb3-dqn"], suite="tool-down")
 
 
+def test_the_untrained_control_designs_a_suite_s_tasks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)  # its guide is trained (one episode, no gradient step) into var/peers here
+    run = run_benchmark("hebi-x", goals=1, seed=0, designers=[UNTRAINED_SEARCH], suite="pick-place")
+    (row,) = run.rows
+    assert row.designer == UNTRAINED_SEARCH and row.available and row.success_rate == 1.0
+    assert run.outcomes[UNTRAINED_SEARCH][0].n_goals > 1
+
+
 @pytest.mark.parametrize("name", PEERS)
 def test_a_peer_trains_for_its_episodes_and_designs_valid_arms(name: str, tmp_path: Path,
                                                               monkeypatch: pytest.MonkeyPatch) -> None:
