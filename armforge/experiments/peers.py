@@ -531,6 +531,14 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
                       f"this run. It spends {calls.get(SAME_BUDGET_SEARCH, float('nan')):.1f} IK calls per design "
                       f"against the peers' {peer_calls}: the budget that is the same is the training episodes, not "
                       "the design-time checks."]
+    if searched and UNTRAINED_SEARCH in run.outcomes:
+        c = paired(run, SAME_BUDGET_SEARCH, UNTRAINED_SEARCH)
+        (ds, ls, hs), (df, lf, hf) = c["success"], c["objective"]
+        lines += ["", f"What its guide's training adds (`{SAME_BUDGET_SEARCH}` against `{UNTRAINED_SEARCH}`, the same "
+                      f"search guided by the same DQN before its first gradient step): success {100 * ds:+.1f} points "
+                      f"[{100 * ls:+.1f}, {100 * hs:+.1f}] ({_resolved(ls, hs)}), mean F {df:+.4f} [{lf:+.4f}, "
+                      f"{hf:+.4f}] ({_resolved(lf, hf)}); F higher on {c['better']} goals, equal on {c['equal']}, "
+                      f"lower on {c['worse']}."]
     if same or searched:
         for peer, _ in same or searched:
             d, low, high = success_ceiling(run, peer)

@@ -180,6 +180,10 @@ def test_the_report_says_whether_ours_beats_the_peers(tmp_path: Path, monkeypatc
     assert f"Target 3 read for the designer a user runs (`{SAME_BUDGET_SEARCH}`" in both
     assert both.count("**met** in this run") == 1
     assert "spends 1.0 IK calls per design against the peers' 1.0, 1.0" in both
+    assert "What its guide's training adds" not in both  # no untrained control in that run
+    control = report(run_of({SAME_BUDGET_SEARCH: ours, UNTRAINED_SEARCH: peer, "sb3-dqn": peer}), "cmd", "")
+    assert (f"What its guide's training adds (`{SAME_BUDGET_SEARCH}` against `{UNTRAINED_SEARCH}`" in control
+            and "success +33.3 points" in control and "F higher on 60 goals, equal on 0, lower on 0." in control)
     guided = run_of({SAME_BUDGET_SEARCH: ours, "sb3-dqn": peer})
     assert "\n| dqn-same-budget | ours | n/a |" in report(guided, "cmd", "")  # its guide's row (none cached here)
     shipped_only = run_of({"dqn": ours, "sb3-dqn": peer, "maskable-ppo": peer})  # the shipped DQN trained 6,000
