@@ -44,7 +44,14 @@ from armforge.designers.baselines import DEFAULT_BUDGET, genetic_algorithm, rand
 from armforge.designers.exact_search import ExactConfig, exact_search
 from armforge.errors import ArmforgeError, ConfigError
 from armforge.experiments.bootstrap import BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, bootstrap_ci
-from armforge.experiments.peers import BESIDE_PEERS, PEERS, SAME_BUDGET, SAME_BUDGET_SEARCH, UNTRAINED_SEARCH
+from armforge.experiments.peers import (
+    BESIDE_PEERS,
+    PEER_SEARCH,
+    PEERS,
+    SAME_BUDGET,
+    SAME_BUDGET_SEARCH,
+    UNTRAINED_SEARCH,
+)
 from armforge.experiments.streams import DEFAULT_STREAM, stream
 from armforge.experiments.verify import task_verified
 from armforge.goal import Goal
@@ -218,6 +225,11 @@ def build_designers(catalog: Catalog, weights: Weights, budget: int, names: Sequ
 
             same = load_designer(ours_same_budget(catalog, seed=peer_seed, progress=progress), catalog)[0]
             fns[name] = _greedy_fn(same, weights) if name == SAME_BUDGET else _beam_fn(same, weights)
+        elif name == PEER_SEARCH:  # the same search guided by SB3 DQN's Q-values
+            from armforge.experiments.peers import SB3_DQN, PeerGuide, load_or_train
+
+            fns[name] = _beam_fn(PeerGuide(load_or_train(SB3_DQN, catalog, seed=peer_seed, progress=progress)),
+                                 weights)
         elif name == UNTRAINED_SEARCH:  # the control: the same search guided by our DQN as initialised
             from armforge.designers.facade import load_designer
             from armforge.experiments.peers import untrained_guide
@@ -336,10 +348,10 @@ def parse_designers(text: str | None) -> list[str]:
     if text is None:
         return list(DESIGNERS)
     names = [n.strip() for n in text.split(",") if n.strip()]
-    unknown = [n for n in names if n not in DESIGNERS + PEERS + BESIDE_PEERS]
+    unknown = [n for n in names if n not in DESIGNERS + PEERS + (PEER_SEARCH,) + BESIDE_PEERS]
     if unknown or not names:
         raise ConfigError(f"unknown designer(s) {', '.join(unknown) or '(none given)'} "
-                          f"(known: {', '.join(DESIGNERS + PEERS + BESIDE_PEERS)})")
+                          f"(known: {', '.join(DESIGNERS + PEERS + (PEER_SEARCH,) + BESIDE_PEERS)})")
     return list(dict.fromkeys(names))
 
 
@@ -366,9 +378,9 @@ def run_benchmark(catalog: str | Catalog, *, goals: int, seed: int, budget: int 
     weights = weights or DEFAULT_WEIGHTS
     if peer_seed < 0:
         raise ConfigError(f"--peer-seed must not be negative (got {peer_seed})")
-    if peer_seed and not set(names) & {*PEERS, *BESIDE_PEERS}:
+    if peer_seed and not set(names) & {*PEERS, PEER_SEARCH, *BESIDE_PEERS}:
         raise ConfigError("--peer-seed is the peers' training seed: use it with --peers")
-    if suite is not None and set(names) & set(PEERS):  # our rows beside them read tasks, as our policies do
+    if suite is not None and set(names) & {*PEERS, PEER_SEARCH}:  # our rows beside them read tasks, as ours do
         raise ConfigError("--peers: the peers design for one goal, not for a task suite (leave out --suite)")
     proofs: list[bool] = []
     exact_config = ExactConfig(max_checks=SUITE_EXACT_CHECKS) if suite is not None else None
@@ -571,7 +583,7 @@ def run_from_cli(args: argparse.Namespace) -> int:
     names = parse_designers(args.designers)
     with_peers = bool(getattr(args, "peers", False))
     if with_peers:
-        names = list(dict.fromkeys([*(names if args.designers else PEER_BASELINE), *PEERS]))
+        names = list(dict.fromkeys([*(names if args.designers else PEER_BASELINE), *PEERS, PEER_SEARCH]))
     budget = int(args.budget)
     if budget < 0:
         raise ConfigError(f"--budget must not be negative (got {budget})")

@@ -78,6 +78,9 @@ read for it, beside the greedy row."""
 UNTRAINED_SEARCH = "policy-search-untrained"
 """The same search guided by a DQN that never took a gradient step (`untrained_guide`): the control that says how
 much of a guided search's result is the search's and how much the learned guide's."""
+PEER_SEARCH = "sb3-dqn-search"
+"""The same search guided by SB3 DQN's Q-values (`PeerGuide`): their learning in the mode our designer runs, the
+row `policy-search-same-budget` is compared with. (MaskablePPO has no Q-values to guide it.)"""
 BESIDE_PEERS = (SAME_BUDGET, SAME_BUDGET_SEARCH, UNTRAINED_SEARCH)
 """Our rows whose policies `--peers` trains on first use and caches beside the peers (seeded by `--peer-seed`)."""
 PEER_SEED = 0
@@ -354,6 +357,35 @@ class Peer:
         return evaluate(arrangement, goal, weights, cache=cache)
 
 
+@dataclass
+class PeerGuide:
+    """SB3 DQN's Q-network as a search guide (`armforge.rl.rollout.QPolicy`): Q-values of the valid modules after
+    an arrangement, -inf elsewhere. Its Q-values are in our units: it trained with gamma 1 on rewards whose
+    return is F at the default weights (`weights`), as our DQN does."""
+
+    peer: Peer
+    weights: Weights = DEFAULT_WEIGHTS
+
+    def __post_init__(self) -> None:
+        if self.peer.name != SB3_DQN:
+            raise ConfigError(f"only {SB3_DQN} has Q-values to guide a search (not {self.peer.name})")
+        self.catalog = self.peer.catalog
+        self.max_modules = self.peer.max_modules
+
+    def q_values(self, arrangement: Arrangement, goal: Sequence[float]) -> np.ndarray:
+        import torch
+
+        from armforge.rl.sac import single_thread
+
+        indices = [s.index for s in arrangement.slots]
+        mask = valid_actions(self.catalog, indices, self.max_modules)
+        observation = np.concatenate([encode(indices, len(self.catalog), self.max_modules),
+                                      np.asarray(goal, dtype=np.float32)])
+        with single_thread(), torch.no_grad():
+            q = self.peer.model.q_net(torch.as_tensor(observation[None], dtype=torch.float32))[0].numpy()
+        return np.where(mask, q.astype(float), -np.inf)
+
+
 def load_or_train(name: str, catalog: str | Catalog = "hebi-x", *, episodes: int = PEER_EPISODES,
                   seed: int = PEER_SEED, cache_dir: Path = PEER_CACHE,
                   progress: Callable[[str], None] | None = None) -> Peer:
@@ -383,6 +415,8 @@ def load_or_train(name: str, catalog: str | Catalog = "hebi-x", *, episodes: int
 SUBSECTION = "Learned designers against peers"
 """The heading (### ...) of the peers' subsection under docs/BENCHMARKS.md's "## Designers"."""
 OURS = ("dqn", SAME_BUDGET, "hybrid", "policy-search", SAME_BUDGET_SEARCH, UNTRAINED_SEARCH)
+RIVALS = (*PEERS, PEER_SEARCH)
+"""The rows ours are compared with: the peers' greedy rollouts and the search SB3 DQN guides."""
 
 
 def paired(run: BenchmarkRun, a: str, b: str) -> dict[str, Any]:
@@ -412,7 +446,7 @@ def comparison_lines(run: BenchmarkRun) -> list[str]:
     """One line per (ours, peer) pair present in the run: the paired differences and the per-goal counts."""
     lines = []
     for ours in (n for n in OURS if n in run.outcomes):
-        for peer in (n for n in PEERS if n in run.outcomes):
+        for peer in (n for n in RIVALS if n in run.outcomes):
             c = paired(run, ours, peer)
             ds, ls, hs = c["success"]
             df, lf, hf = c["objective"]
@@ -433,6 +467,14 @@ def distinct_arms(run: BenchmarkRun) -> list[tuple[str, int, int]]:
             counts[tuple(o.arrangement)] = counts.get(tuple(o.arrangement), 0) + 1
         out.append((name, len(counts), max(counts.values())))
     return out
+
+
+def _differences(c: dict[str, Any]) -> str:
+    """A `paired` comparison in words: both differences with their intervals, then the per-goal counts."""
+    (ds, ls, hs), (df, lf, hf) = c["success"], c["objective"]
+    return (f"success {100 * ds:+.1f} points [{100 * ls:+.1f}, {100 * hs:+.1f}] ({_resolved(ls, hs)}), mean F "
+            f"{df:+.4f} [{lf:+.4f}, {hf:+.4f}] ({_resolved(lf, hf)}); F higher on {c['better']} goals, equal on "
+            f"{c['equal']}, lower on {c['worse']}")
 
 
 def _resolved(low: float, high: float) -> str:
@@ -485,7 +527,8 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
              "a plain goal (several reach checks per goal); `policy-search-same-budget` is the same search guided by "
              "the `dqn-same-budget` policy alone, so no learned part of it trained longer than the peers; "
              "`policy-search-untrained` is that search guided by our DQN as initialised (no gradient step), the "
-             "control for what the learned guide adds to the search. "
+             "control for what the learned guide adds to the search; `sb3-dqn-search` is that search guided by SB3 "
+             "DQN's Q-values (its Q-values are in our units: gamma 1, return F at the default weights). "
              "The learned rows (ours and the peers) design by one greedy rollout whose modules skip those after "
              "which the sound reach bound proves the goal out of reach (`armforge.reach.bounds.prefix_screen`). "
              "Success and mean F carry percentile-bootstrap 95 % intervals over the goals "
@@ -531,14 +574,16 @@ def report(run: BenchmarkRun, command: str, rows_table: str) -> str:
                       f"this run. It spends {calls.get(SAME_BUDGET_SEARCH, float('nan')):.1f} IK calls per design "
                       f"against the peers' {peer_calls}: the budget that is the same is the training episodes, not "
                       "the design-time checks."]
+    if SAME_BUDGET_SEARCH in run.outcomes and PEER_SEARCH in run.outcomes:
+        c = paired(run, SAME_BUDGET_SEARCH, PEER_SEARCH)
+        verdict = "ours better" if beats(c) else "ours not clearly better"
+        lines += ["", f"Our guide against theirs in the same search (`{SAME_BUDGET_SEARCH}` against `{PEER_SEARCH}`, "
+                      f"both guides trained for {PEER_EPISODES:,} episodes): **{verdict}** in this run; "
+                      f"{_differences(c)}."]
     if searched and UNTRAINED_SEARCH in run.outcomes:
         c = paired(run, SAME_BUDGET_SEARCH, UNTRAINED_SEARCH)
-        (ds, ls, hs), (df, lf, hf) = c["success"], c["objective"]
         lines += ["", f"What its guide's training adds (`{SAME_BUDGET_SEARCH}` against `{UNTRAINED_SEARCH}`, the same "
-                      f"search guided by the same DQN before its first gradient step): success {100 * ds:+.1f} points "
-                      f"[{100 * ls:+.1f}, {100 * hs:+.1f}] ({_resolved(ls, hs)}), mean F {df:+.4f} [{lf:+.4f}, "
-                      f"{hf:+.4f}] ({_resolved(lf, hf)}); F higher on {c['better']} goals, equal on {c['equal']}, "
-                      f"lower on {c['worse']}."]
+                      f"search guided by the same DQN before its first gradient step): {_differences(c)}."]
     if same or searched:
         for peer, _ in same or searched:
             d, low, high = success_ceiling(run, peer)

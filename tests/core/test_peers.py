@@ -9,13 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from armforge.arrangement import allowed_next
+from armforge.arrangement import Arrangement, Slot, allowed_next
 from armforge.catalog import load_catalog
 from armforge.commands.cli import main
 from armforge.errors import ConfigError
 from armforge.experiments.bootstrap import bootstrap_ci, paired_difference_ci
 from armforge.experiments.harness import BenchmarkRun, Outcome, parse_designers, run_benchmark, summarize, table
 from armforge.experiments.peers import (
+    PEER_SEARCH,
     PEERS,
     SAME_BUDGET,
     SAME_BUDGET_SEARCH,
@@ -24,6 +25,7 @@ from armforge.experiments.peers import (
     UNTRAINED_SEARCH,
     MaskablePPOConfig,
     Peer,
+    PeerGuide,
     SB3DQNConfig,
     cache_path,
     check_peer,
@@ -42,7 +44,7 @@ from armforge.goal import Goal
 from armforge.objective import DEFAULT_WEIGHTS
 from armforge.reach import ReachCache, ReachChecker
 from armforge.rl.dqn import train_dqn
-from armforge.rl.envs.modular import discrete_mask
+from armforge.rl.envs.modular import discrete_mask, encode, valid_actions
 
 GOALS = ([0.3, 0.2, 0.2], [0.1, -0.35, 0.3], [-0.25, 0.25, 0.1])
 
@@ -140,6 +142,29 @@ def test_a_peer_trains_for_its_episodes_and_designs_valid_arms(name: str, tmp_pa
         assert np.isfinite(evaluation.objective) and evaluation.objective <= 1.0
 
 
+def test_sb3_dqn_guides_the_search_with_its_q_values_of_the_valid_modules() -> None:
+    from armforge.designers.policy_search import policy_search
+
+    catalog = load_catalog("hebi-x")
+    model, summary = train_peer(SB3_DQN, catalog, episodes=10, seed=0)
+    peer = Peer(SB3_DQN, model, catalog, catalog.max_modules, summary)
+    guide = PeerGuide(peer)
+    first = guide.catalog.modules.index(next(m for m in catalog.modules if m.group == "actuator"))
+    for indices in ([], [first]):
+        arm = Arrangement(catalog, tuple(Slot(i) for i in indices))
+        q = guide.q_values(arm, GOALS[0])
+        valid = valid_actions(catalog, indices, catalog.max_modules)
+        assert q.shape == (len(catalog),) and np.isfinite(q[valid]).all() and np.isneginf(q[~valid]).all()
+    assert int(np.argmax(guide.q_values(Arrangement(catalog, ()), GOALS[0]))) == peer.action(
+        np.concatenate([encode([], len(catalog), catalog.max_modules), np.float32(GOALS[0])]),
+        valid_actions(catalog, [], catalog.max_modules))  # the peer's own greedy choice
+    with ReachChecker() as checker:
+        result = policy_search(guide, Goal(tuple(GOALS[0])), DEFAULT_WEIGHTS, cache=ReachCache(checker))
+    assert result.evaluation.arrangement.is_complete and result.checks >= 1
+    with pytest.raises(ConfigError, match="only sb3-dqn has Q-values"):
+        PeerGuide(Peer("maskable-ppo", None, catalog, catalog.max_modules, {}))
+
+
 def test_a_trained_peer_is_cached_and_loads_to_the_same_designs(tmp_path: Path) -> None:
     catalog = load_catalog("hebi-x")
     first = load_or_train("maskable-ppo", catalog, episodes=10, seed=1, cache_dir=tmp_path)
@@ -174,6 +199,11 @@ def test_the_report_says_whether_ours_beats_the_peers(tmp_path: Path, monkeypatc
     tie = run_of({SAME_BUDGET: ours, "sb3-dqn": ours, "maskable-ppo": peer})
     assert comparison_lines(tie)[0].startswith(f"{SAME_BUDGET} does not clearly beat sb3-dqn") and "not resolved" in \
         comparison_lines(tie)[0]
+    rival = report(run_of({SAME_BUDGET_SEARCH: ours, PEER_SEARCH: peer}), "cmd", "")
+    assert f"Our guide against theirs in the same search (`{SAME_BUDGET_SEARCH}` against `{PEER_SEARCH}`" in rival
+    assert "**ours better** in this run; success +33.3 points" in rival
+    level = report(run_of({SAME_BUDGET_SEARCH: ours, PEER_SEARCH: ours}), "cmd", "")
+    assert "**ours not clearly better** in this run" in level
     searched = run_of({SAME_BUDGET: peer, SAME_BUDGET_SEARCH: ours, "sb3-dqn": peer, "maskable-ppo": peer})
     both = report(searched, "cmd", table(searched.rows))  # the greedy row loses, the search it guides wins
     assert "judged on `dqn-same-budget`" in both and "**not met** in this run." in both
@@ -265,7 +295,7 @@ def test_the_cli_runs_the_peers_beside_ours_from_the_cache(tmp_path: Path, monke
                  "--write-docs"]) == 0
     rows = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert [r["designer"] for r in rows] == ["dqn", SAME_BUDGET, "hybrid", "policy-search", SAME_BUDGET_SEARCH,
-                                             UNTRAINED_SEARCH, *PEERS]
+                                             UNTRAINED_SEARCH, *PEERS, PEER_SEARCH]
     assert all(r["available"] and r["success_ci"][0] <= r["success_rate"] <= r["success_ci"][1] for r in rows)
     lines = [json.loads(line) for line in (tmp_path / "goals.jsonl").read_text(encoding="utf-8").splitlines()]
     assert len(lines) == 2 * len(rows) and {line["goal_index"] for line in lines} == {0, 1}
