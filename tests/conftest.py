@@ -8,7 +8,9 @@ and started as the `postgres` system user.
 
 from __future__ import annotations
 
+import shutil
 import subprocess
+import tempfile
 import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -67,13 +69,18 @@ class PostgresServer(localservers.PostgresCluster):
 
 
 @pytest.fixture(scope="session")
-def postgres_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[PostgresServer]:
-    # No durability needed: the cluster is thrown away with the session.
-    cluster = localservers.start_postgres(tmp_path_factory.mktemp("postgres"),
-                                          options="-c fsync=off -c full_page_writes=off")
-    server = PostgresServer(cluster.port, cluster.datadir, cluster.run_as)
-    yield server
-    server.stop("immediate")
+def postgres_server() -> Iterator[PostgresServer]:
+    # No durability needed: the cluster is thrown away with the session. Its folder is not under pytest's
+    # basetemp: run as root, the cluster belongs to the `postgres` user, and every pytest session that starts
+    # (another one beside this, say) resets /tmp/pytest-of-root to 0700, which locks that user out mid-run.
+    base = Path(tempfile.mkdtemp(prefix="armforge-test-postgres-"))
+    try:
+        cluster = localservers.start_postgres(base / "cluster", options="-c fsync=off -c full_page_writes=off")
+        server = PostgresServer(cluster.port, cluster.datadir, cluster.run_as)
+        yield server
+        server.stop("immediate")
+    finally:
+        shutil.rmtree(base, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

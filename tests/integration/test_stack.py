@@ -109,6 +109,14 @@ def test_a_running_training_job_cancels_cooperatively(stack: Stack) -> None:
     assert body["status"] == "cancelled" and 0 < body["progress"]["episode"] < 5000
 
 
+def test_the_postgres_cluster_lives_outside_pytest_s_temp_root(postgres_server: PostgresServer,
+                                                                tmp_path_factory: pytest.TempPathFactory) -> None:
+    # Another pytest session resets that root to 0700, which would lock the cluster's own user out mid-run.
+    root = tmp_path_factory.getbasetemp().parent
+    assert not postgres_server.datadir.resolve().is_relative_to(root.resolve())
+    assert postgres_server.create_database("alive").startswith("postgresql+psycopg://")
+
+
 def test_postgres_migrations_upgrade_downgrade_upgrade(postgres_server: PostgresServer) -> None:
     check_round_trip(Settings(database_url=postgres_server.create_database("mig")))
 
