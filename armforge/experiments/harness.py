@@ -48,6 +48,7 @@ from armforge.experiments.peers import (
     BESIDE_PEERS,
     PEER_SEARCH,
     PEERS,
+    RIVALS,
     SAME_BUDGET,
     SAME_BUDGET_SEARCH,
     UNTRAINED_SEARCH,
@@ -348,10 +349,10 @@ def parse_designers(text: str | None) -> list[str]:
     if text is None:
         return list(DESIGNERS)
     names = [n.strip() for n in text.split(",") if n.strip()]
-    unknown = [n for n in names if n not in DESIGNERS + PEERS + (PEER_SEARCH,) + BESIDE_PEERS]
+    known = DESIGNERS + RIVALS + BESIDE_PEERS
+    unknown = [n for n in names if n not in known]
     if unknown or not names:
-        raise ConfigError(f"unknown designer(s) {', '.join(unknown) or '(none given)'} "
-                          f"(known: {', '.join(DESIGNERS + PEERS + (PEER_SEARCH,) + BESIDE_PEERS)})")
+        raise ConfigError(f"unknown designer(s) {', '.join(unknown) or '(none given)'} (known: {', '.join(known)})")
     return list(dict.fromkeys(names))
 
 
@@ -378,9 +379,9 @@ def run_benchmark(catalog: str | Catalog, *, goals: int, seed: int, budget: int 
     weights = weights or DEFAULT_WEIGHTS
     if peer_seed < 0:
         raise ConfigError(f"--peer-seed must not be negative (got {peer_seed})")
-    if peer_seed and not set(names) & {*PEERS, PEER_SEARCH, *BESIDE_PEERS}:
+    if peer_seed and not set(names) & {*RIVALS, *BESIDE_PEERS}:
         raise ConfigError("--peer-seed is the peers' training seed: use it with --peers")
-    if suite is not None and set(names) & {*PEERS, PEER_SEARCH}:  # our rows beside them read tasks, as ours do
+    if suite is not None and set(names) & set(RIVALS):  # our rows beside them read tasks, as our policies do
         raise ConfigError("--peers: the peers design for one goal, not for a task suite (leave out --suite)")
     proofs: list[bool] = []
     exact_config = ExactConfig(max_checks=SUITE_EXACT_CHECKS) if suite is not None else None
@@ -583,7 +584,7 @@ def run_from_cli(args: argparse.Namespace) -> int:
     names = parse_designers(args.designers)
     with_peers = bool(getattr(args, "peers", False))
     if with_peers:
-        names = list(dict.fromkeys([*(names if args.designers else PEER_BASELINE), *PEERS, PEER_SEARCH]))
+        names = list(dict.fromkeys([*(names if args.designers else PEER_BASELINE), *RIVALS]))
     budget = int(args.budget)
     if budget < 0:
         raise ConfigError(f"--budget must not be negative (got {budget})")

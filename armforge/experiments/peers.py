@@ -308,14 +308,23 @@ class Peer:
     max_modules: int
     summary: dict[str, Any]
 
-    def action(self, observation: np.ndarray, mask: np.ndarray) -> int:
-        """The peer's deterministic choice among the valid modules (`mask`, bool (n_modules,))."""
+    def observation(self, indices: Sequence[int], goal_m: Sequence[float]) -> np.ndarray:
+        """What the peer reads (ModularArm-v0's plain mode): the one-hot arrangement, then the goal in m."""
+        return np.concatenate([encode(indices, len(self.catalog), self.max_modules),
+                               np.asarray(goal_m, dtype=np.float32)])
+
+    def q_values(self, observation: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """SB3 DQN's Q-values (n_modules,) float64 for one observation, -inf off `mask`."""
         import torch
 
+        with torch.no_grad():
+            q = self.model.q_net(torch.as_tensor(observation[None], dtype=torch.float32))[0].numpy()
+        return np.where(mask, q.astype(float), -np.inf)
+
+    def action(self, observation: np.ndarray, mask: np.ndarray) -> int:
+        """The peer's deterministic choice among the valid modules (`mask`, bool (n_modules,))."""
         if self.name == SB3_DQN:
-            with torch.no_grad():
-                q = self.model.q_net(torch.as_tensor(observation[None], dtype=torch.float32))[0].numpy()
-            return int(np.argmax(np.where(mask, q, -np.inf)))
+            return int(np.argmax(self.q_values(observation, mask)))
         action, _ = self.model.predict(observation, action_masks=mask, deterministic=True)
         return int(action)
 
@@ -325,8 +334,6 @@ class Peer:
         after which it proves the goal out of reach leave the mask, unless that leaves none."""
         from armforge.rl.sac import single_thread
 
-        goal = np.asarray(goal_m, dtype=np.float32)
-        n = len(self.catalog)
         indices: list[int] = []
         with single_thread():  # batch-1 forward passes: one torch thread is several times faster here
             for _ in range(self.max_modules):
@@ -338,7 +345,7 @@ class Peer:
                     for k in np.flatnonzero(mask):
                         kept[k] = not excluded(Arrangement(self.catalog, tuple(Slot(i) for i in (*indices, k))))
                     mask = kept if kept.any() else mask
-                index = self.action(np.concatenate([encode(indices, n, self.max_modules), goal]), mask)
+                index = self.action(self.observation(indices, goal_m), mask)
                 if not mask[index]:
                     raise ConfigError(f"{self.name} chose a forbidden module under the mask")
                 indices.append(index)
@@ -373,17 +380,12 @@ class PeerGuide:
         self.max_modules = self.peer.max_modules
 
     def q_values(self, arrangement: Arrangement, goal: Sequence[float]) -> np.ndarray:
-        import torch
-
         from armforge.rl.sac import single_thread
 
         indices = [s.index for s in arrangement.slots]
-        mask = valid_actions(self.catalog, indices, self.max_modules)
-        observation = np.concatenate([encode(indices, len(self.catalog), self.max_modules),
-                                      np.asarray(goal, dtype=np.float32)])
-        with single_thread(), torch.no_grad():
-            q = self.peer.model.q_net(torch.as_tensor(observation[None], dtype=torch.float32))[0].numpy()
-        return np.where(mask, q.astype(float), -np.inf)
+        with single_thread():
+            return self.peer.q_values(self.peer.observation(indices, goal),
+                                      valid_actions(self.catalog, indices, self.max_modules))
 
 
 def load_or_train(name: str, catalog: str | Catalog = "hebi-x", *, episodes: int = PEER_EPISODES,
@@ -448,13 +450,9 @@ def comparison_lines(run: BenchmarkRun) -> list[str]:
     for ours in (n for n in OURS if n in run.outcomes):
         for peer in (n for n in RIVALS if n in run.outcomes):
             c = paired(run, ours, peer)
-            ds, ls, hs = c["success"]
-            df, lf, hf = c["objective"]
-            verdict = "beats" if beats(c) else ("loses to" if hs < 0 and hf < 0 else "does not clearly beat")
-            lines.append(f"{ours} {verdict} {peer}: success {100 * ds:+.1f} points [{100 * ls:+.1f}, {100 * hs:+.1f}] "
-                         f"({_resolved(ls, hs)}), mean F {df:+.4f} [{lf:+.4f}, {hf:+.4f}] ({_resolved(lf, hf)}) "
-                         f"(paired bootstrap 95 %); F higher on {c['better']} goals, equal on {c['equal']}, "
-                         f"lower on {c['worse']}")
+            lower = c["success"][2] < 0 and c["objective"][2] < 0
+            verdict = "beats" if beats(c) else ("loses to" if lower else "does not clearly beat")
+            lines.append(f"{ours} {verdict} {peer}: {_differences(c, ' (paired bootstrap 95 %)')}")
     return lines
 
 
@@ -469,12 +467,13 @@ def distinct_arms(run: BenchmarkRun) -> list[tuple[str, int, int]]:
     return out
 
 
-def _differences(c: dict[str, Any]) -> str:
-    """A `paired` comparison in words: both differences with their intervals, then the per-goal counts."""
+def _differences(c: dict[str, Any], note: str = "") -> str:
+    """A `paired` comparison in words: both differences with their intervals (then `note`), then the per-goal
+    counts."""
     (ds, ls, hs), (df, lf, hf) = c["success"], c["objective"]
     return (f"success {100 * ds:+.1f} points [{100 * ls:+.1f}, {100 * hs:+.1f}] ({_resolved(ls, hs)}), mean F "
-            f"{df:+.4f} [{lf:+.4f}, {hf:+.4f}] ({_resolved(lf, hf)}); F higher on {c['better']} goals, equal on "
-            f"{c['equal']}, lower on {c['worse']}")
+            f"{df:+.4f} [{lf:+.4f}, {hf:+.4f}] ({_resolved(lf, hf)}){note}; F higher on {c['better']} goals, equal "
+            f"on {c['equal']}, lower on {c['worse']}")
 
 
 def _resolved(low: float, high: float) -> str:
