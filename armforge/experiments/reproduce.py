@@ -49,7 +49,8 @@ artifact records for itself):
 
     armforge train hybrid --catalog hebi-x --episodes 9000 --seed 0 --out var/train/hebi-x-hybrid \\
         --hyperparameters '{"demo_share": 0.5, "azimuth_invariant": true, "demo_imitation": 30,
-            "demo_batch": 128, "demo_margin": 0.05, "select_goals": 100, "select_every": 500}'
+            "demo_batch": 128, "demo_margin": 0.05, "select_goals": 100, "select_every": 500,
+            "hidden": [128, 128]}'
     grep -E '"(validation|greedy_selection)"' var/train/hebi-x-hybrid/metrics.jsonl | gzip -n -9 \\
         > docs/results/hebi-x-hybrid-validation.jsonl.gz
 """

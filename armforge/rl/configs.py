@@ -365,8 +365,10 @@ class SACConfig:
 class _HybridFields:
     """The hybrid's own hyperparameters."""
 
-    hidden: Annotated[tuple[int, ...], SAC_HIDDEN] = (128, 128)
-    """Widths of the hidden ReLU layers of the DQN, the actor and each critic."""
+    hidden: Annotated[tuple[int, ...], SAC_HIDDEN] = (64, 64)
+    """Widths of the hidden ReLU layers of the DQN, the actor and each critic. (128, 128) until 2026-12-18, and in
+    the shipped hebi-x-hybrid's run: 64-wide layers train faster (the gradient steps are mostly matrix products)
+    and learned at least as well on validation (docs/BENCHMARKS.md, "Latest for the hybrid: 64-wide networks")."""
     feature_size: Annotated[int, SAC_FEATURES] = 8
     """Features per slot after its module type's pre-processing layer (paper III-A)."""
     dqn_lr: Annotated[float, UNIT] = 1e-3
